@@ -25,6 +25,11 @@ app = typer.Typer(
 )
 
 
+@app.callback()
+def _root() -> None:
+    """hairfit: drawn key frames of a hair lock in, 3D keyframes of the branching bundle out."""
+
+
 def emit_json(obj: Any) -> None:
     """Print the one JSON object a `--json` command writes on stdout."""
     typer.echo(json.dumps(obj, indent=2))
