@@ -1,0 +1,34 @@
+"""The branching hair-bundle model of Ishizuka (2010), in pure JAX (`model.md`).
+
+Parameters → mesh → (with `model._camera` and `model._raster`) a soft silhouette image.
+No files, OpenCV, GL or NumPy side effects here; `fit` converts at the boundary.
+"""
+
+from model._bspline import basis, basis_derivative, evaluate, evaluate_derivative
+from model._bundle import Pose, Shape, Topology, check_pose
+from model._frames import guide_frames
+from model._keyframes import interpolate_pose, stack_poses
+from model._mesh import build_mesh, mesh_faces, taper, vertex_count, vertex_normals
+from model._split import Chord, child_slices, section_polygon
+
+__all__ = [
+    "Chord",
+    "Pose",
+    "Shape",
+    "Topology",
+    "basis",
+    "basis_derivative",
+    "build_mesh",
+    "check_pose",
+    "child_slices",
+    "evaluate",
+    "evaluate_derivative",
+    "guide_frames",
+    "interpolate_pose",
+    "mesh_faces",
+    "section_polygon",
+    "stack_poses",
+    "taper",
+    "vertex_count",
+    "vertex_normals",
+]

@@ -1,0 +1,193 @@
+"""`build_mesh`: rings, junction, caps; one constant face array per topology (`model.md` §3–§5).
+
+Vertex layout (all counts depend on the topology only):
+
+- parent: rings `h = 0..p` at `t = (h/p) u` (eq 2.15), `M` vertices each; with a root cap
+  one centre vertex follows, without one ring 0 is a single apex vertex instead;
+- child `j = 0..q−1`: rings `l = 0..r` at `t = u + (l/r)(1 − u)`; ring 0 is the slice of
+  the parent's section at `M(u)`; with a tip cap a centre vertex follows ring `r`, without
+  one ring `r` is a single apex vertex.
+
+The parent's tube ends open at `M(u)`, where the children's slices (whose union is the
+parent's section) take over. Triangles wind counter-clockwise seen from outside.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from model import _bspline, _split
+from model._bundle import Pose, Shape, Topology, check_pose
+from model._frames import guide_frames
+
+# The children blend from the root slice to their own ellipse over this part of their length.
+BLEND_LENGTH = 0.25
+
+
+def taper(t: Float[Array, " n"], peak, exponent) -> Float[Array, " n"]:
+    """The width profile `w(t)` of eq 2.5, safe under differentiation.
+
+    `(t/m)^v` for `t < m` and `((1−t)/(1−m))^v` for `t ≥ m`; at `m = 1` the first branch
+    covers all `t` (so `w(1) = 1`), at `m = 0` the second (so `w(0) = 1`): `w = 1` at
+    `t = m` without `0/0`. The power is taken on a base clamped away from 0, so
+    `x^v` with `v < 1` has a finite gradient at the tips, where `w = 0` exactly.
+
+    Note that eq 2.5 itself is discontinuous in `m` at the ends when `v > 0`: `w(0)` is 1
+    at `m = 0` but 0 for every `m > 0` (likewise `w(1)` at `m = 1`).
+    """
+    t = jnp.asarray(t)
+    rising = (t < peak) | (peak >= 1.0)
+    numerator = jnp.where(rising, t, 1.0 - t)
+    denominator = jnp.where(rising, peak, 1.0 - peak)
+    safe_den = jnp.where(denominator > 0, denominator, 1.0)
+    base = jnp.clip(numerator / safe_den, 0.0, None)
+    positive = base > 1e-30
+    safe_base = jnp.where(positive, base, 1.0)
+    power = jnp.where(positive, safe_base**exponent, jnp.where(exponent > 0, 0.0, 1.0))
+    return power.astype(t.dtype)
+
+
+def _smoothstep(x):
+    x = jnp.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _place(centres, e_x, e_z, local):
+    """World points `centre + x e_x + z e_z` for local `(x, z)` offsets: (n, M, 2) → (n, M, 3)."""
+    return centres[:, None] + local[..., :1] * e_x[:, None] + local[..., 1:] * e_z[:, None]
+
+
+def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 3"]:
+    """The bundle's vertices, a differentiable function of `shape` and `pose`.
+
+    `jit`- and `vmap`-able (over `shape` and `pose`); the faces are `mesh_faces(topology)`.
+    Works in the dtype of `pose.control_points` (float32 by default, float64 too).
+    """
+    check_pose(topology, pose)
+    M, p, r = topology.sides, topology.rings, topology.child_rings
+    c = topology.control_points
+    dtype = pose.control_points.dtype
+    u = jnp.clip(pose.u, 0.0, 1.0)
+    ratios = pose.ratios
+    polygon = _split.section_polygon(shape.a.astype(dtype), shape.b.astype(dtype), M)
+
+    # Parent tube over [0, u] (eq 2.15).
+    t_parent = u * jnp.linspace(0.0, 1.0, p + 1, dtype=dtype)
+    centres, e_x, _, e_z = guide_frames(pose.control_points, pose.sub_axes, t_parent)
+    w_parent = taper(t_parent, shape.peak, shape.exponent)
+    parent = _place(centres, e_x, e_z, w_parent[:, None, None] * polygon[None])  # (p+1, M, 3)
+    parent_vertices = parent.reshape(-1, 3)
+    if topology.root_cap:
+        parent_vertices = jnp.concatenate([parent_vertices, centres[:1]])
+    else:
+        parent_vertices = jnp.concatenate([centres[:1], parent[1:].reshape(-1, 3)])
+
+    # The split at M(u): chord, child guides (eqs 2.6–2.14).
+    chord = _split.Chord(polygon, ratios, pose.beta)
+    w_u = taper(u[None], shape.peak, shape.exponent)[0]
+    t_samples = u + (1.0 - u) * jnp.linspace(0.0, 1.0, c, dtype=dtype)
+    samples, sx, sy, sz = guide_frames(pose.control_points, pose.sub_axes, t_samples)
+    guides = _split.child_guides(
+        pose.control_points, samples, (sx, sy, sz), chord.offsets * w_u, pose.beta, pose.child_offsets
+    )
+
+    # Children: slice at the root, blending to their own ellipse (eqs 2.16–2.17).
+    n = jnp.linspace(0.0, 1.0, r + 1, dtype=dtype)
+    t_child = u + n * (1.0 - u)
+    w_child = taper(t_child, shape.peak, shape.exponent)
+    _, px, py, pz = guide_frames(pose.control_points, pose.sub_axes, t_child)
+    slices = _split.child_slices(polygon, chord)  # (q, M, 2)
+    ellipses = _split.child_ellipses(chord, ratios, pose.beta, M)  # (q, M, 2)
+    blend = _smoothstep(n / BLEND_LENGTH)
+
+    def one_child(guide, slice_local, ellipse_local):
+        # The child's sub-axes are the parent's e_z at t_g; its own frame carries the ellipse,
+        # the parent's frame at t(n) carries the slice so that ring 0 lies exactly in the
+        # parent's section plane at M(u).
+        centre, cx, _, cz = guide_frames(guide, sz, n, tangent_fallback=py)
+        scaled = w_child[:, None, None]
+        from_slice = _place(jnp.zeros_like(centre), px, pz, scaled * slice_local[None])
+        from_ellipse = _place(jnp.zeros_like(centre), cx, cz, scaled * ellipse_local[None])
+        rings = centre[:, None] + (1.0 - blend)[:, None, None] * from_slice + blend[:, None, None] * from_ellipse
+        if topology.tip_cap:
+            return jnp.concatenate([rings.reshape(-1, 3), centre[-1:]])
+        return jnp.concatenate([rings[:-1].reshape(-1, 3), centre[-1:]])
+
+    children = jax.vmap(one_child)(guides, slices, ellipses)  # (q, Vc, 3)
+    return jnp.concatenate([parent_vertices, children.reshape(-1, 3)])
+
+
+def _tube(first: int, rings: int, sides: int) -> list[tuple[int, int, int]]:
+    """Faces joining `rings` consecutive rings of `sides` vertices starting at index `first`."""
+    faces = []
+    for k in range(rings - 1):
+        for i in range(sides):
+            a, a1 = first + k * sides + i, first + k * sides + (i + 1) % sides
+            b, b1 = a + sides, a1 + sides
+            faces += [(a, b, a1), (a1, b, b1)]
+    return faces
+
+
+def _fan(centre: int, ring_first: int, sides: int, outward_is_start: bool):
+    """A fan between one vertex and a ring; `outward_is_start` when it closes the root side."""
+    faces = []
+    for i in range(sides):
+        a, a1 = ring_first + i, ring_first + (i + 1) % sides
+        faces.append((centre, a, a1) if outward_is_start else (centre, a1, a))
+    return faces
+
+
+@functools.lru_cache(maxsize=None)
+def _faces(topology: Topology) -> np.ndarray:
+    M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
+    faces: list[tuple[int, int, int]] = []
+    if topology.root_cap:
+        faces += _tube(0, p + 1, M)
+        faces += _fan((p + 1) * M, 0, M, outward_is_start=True)
+        parent_count = (p + 1) * M + 1
+    else:
+        faces += _fan(0, 1, M, outward_is_start=True)
+        faces += _tube(1, p, M)
+        parent_count = 1 + p * M
+    child_count = (r + 1) * M + 1 if topology.tip_cap else r * M + 1
+    for j in range(q):
+        first = parent_count + j * child_count
+        if topology.tip_cap:
+            faces += _tube(first, r + 1, M)
+            faces += _fan(first + (r + 1) * M, first + r * M, M, outward_is_start=False)
+        else:
+            faces += _tube(first, r, M)
+            faces += _fan(first + r * M, first + (r - 1) * M, M, outward_is_start=False)
+    array = np.asarray(faces, dtype=np.int32)
+    array.setflags(write=False)
+    return array
+
+
+def mesh_faces(topology: Topology) -> np.ndarray:
+    """The constant face array `(F, 3)` (int32, read-only) of every mesh with `topology`."""
+    return _faces(topology)
+
+
+def vertex_count(topology: Topology) -> int:
+    """Number of vertices `build_mesh` returns for `topology`."""
+    M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
+    parent = (p + 1) * M + 1 if topology.root_cap else 1 + p * M
+    child = (r + 1) * M + 1 if topology.tip_cap else r * M + 1
+    return parent + q * child
+
+
+def vertex_normals(vertices: Float[Array, "V 3"], faces) -> Float[Array, "V 3"]:
+    """Area-weighted vertex normals (unit; zero where a vertex has no non-degenerate face)."""
+    faces = jnp.asarray(faces)
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    face_normal = jnp.cross(b - a, c - a)
+    summed = jnp.zeros_like(vertices)
+    for k in range(3):
+        summed = summed.at[faces[:, k]].add(face_normal)
+    norm = jnp.linalg.norm(summed, axis=-1, keepdims=True)
+    return jnp.where(norm > 0, summed / jnp.where(norm > 0, norm, 1.0), 0.0)

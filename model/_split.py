@@ -1,0 +1,125 @@
+"""The split: chord, child guides and child sections (`model.md` §4, eqs 2.6–2.17).
+
+All section geometry is 2D in the local `(x, z)` plane of a frame (`e_x`, `e_z`), measured
+on the *untapered* section polygon; callers scale by the taper `w(t)`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from model import _bspline
+
+
+def ring_angles(sides: int) -> np.ndarray:
+    """`θ_i = 2πi/M`, the vertex angles of the section polygon (eq 2.3)."""
+    return 2.0 * np.pi * np.arange(sides) / sides
+
+
+def section_polygon(a, b, sides: int) -> Float[Array, "M 2"]:
+    """The untapered section `P_i = (a cos θ_i, b sin θ_i)` in local `(x, z)` (eq 2.3)."""
+    theta = jnp.asarray(ring_angles(sides), dtype=jnp.result_type(a))
+    return jnp.stack([a * jnp.cos(theta), b * jnp.sin(theta)], axis=-1)
+
+
+def ray_exit(polygon: Float[Array, "M 2"], direction: Float[Array, " 2"]) -> Float[Array, ""]:
+    """Distance from the centre to the polygon's boundary along the unit `direction`.
+
+    Equals `|Q0|` of eqs 2.7–2.11: the ray leaves a convex polygon that contains the
+    origin through the nearest of the edge lines it faces, so the exit distance is
+    `min_i (n_i·A_i) / (n_i·L)` over edges with outward normal `n_i` facing `L`.
+    """
+    a = polygon
+    b = jnp.roll(polygon, -1, axis=0)
+    edge = b - a
+    normal = jnp.stack([edge[:, 1], -edge[:, 0]], axis=-1)  # outward for a CCW polygon
+    facing = normal @ direction
+    ok = facing > 1e-12 * jnp.max(jnp.abs(facing))
+    reach = jnp.sum(normal * a, axis=-1) / jnp.where(ok, facing, 1.0)
+    return jnp.min(jnp.where(ok, reach, jnp.inf))
+
+
+class Chord:
+    """Half-chords and child placement on the untapered section (eqs 2.6–2.13, corrected).
+
+    Attributes (all untapered, local `(x, z)`):
+        axis: split direction `L = (cos β, sin β)`.
+        normal: `L⊥ = (−sin β, cos β)`.
+        half: `h∥ = |Q0|`; `half_normal`: `h⊥ = |V|`.
+        cuts: `(q + 1,)` cut positions along `L`, from `+h∥` (Q0) to `−h∥` (Q1).
+        offsets: `(q,)` child centre offsets along `L`, `h∥ (1 − 2 c_j)` (corrected eq 2.13).
+    """
+
+    def __init__(self, polygon: Float[Array, "M 2"], ratios: Float[Array, " q"], beta):
+        self.axis = jnp.stack([jnp.cos(beta), jnp.sin(beta)])
+        self.normal = jnp.stack([-jnp.sin(beta), jnp.cos(beta)])
+        self.half = ray_exit(polygon, self.axis)
+        self.half_normal = ray_exit(polygon, self.normal)
+        before = jnp.concatenate([jnp.zeros((1,), ratios.dtype), jnp.cumsum(ratios)])
+        self.cuts = self.half * (1.0 - 2.0 * before)
+        centre_fraction = before[:-1] + 0.5 * ratios
+        self.offsets = self.half * (1.0 - 2.0 * centre_fraction)
+
+
+def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q M 2"]:
+    """Each child's root ring: the slice of the section between its two cut lines.
+
+    Vertex `i` of child `j` is the parent vertex `P_i` with its coordinate along `L`
+    clamped into child `j`'s band, so every parent vertex lies on exactly one child's
+    ring unchanged (the union's outline — its extent in every direction — is the
+    parent's), outer arcs follow the parent polygon and cut sides are straight. Returned
+    relative to each child's centre, untapered, in local `(x, z)`.
+    """
+    along = polygon @ chord.axis  # (M,)
+    across = polygon @ chord.normal
+    upper, lower = chord.cuts[:-1, None], chord.cuts[1:, None]  # (q, 1)
+    clamped = jnp.clip(along[None, :], lower, upper)  # (q, M)
+    rel_along = clamped - chord.offsets[:, None]
+    return rel_along[..., None] * chord.axis + across[None, :, None] * chord.normal
+
+
+def child_ellipses(
+    chord: Chord, ratios: Float[Array, " q"], beta, sides: int
+) -> Float[Array, "q M 2"]:
+    """Each child's own section away from the root (eqs 2.16–2.17, restated), untapered.
+
+    Semi-axes `f_j h∥` along `L` and `h⊥` along `L⊥`. Vertex `i` sits at angle
+    `θ_i − β` from `L`, i.e. near the parent's vertex `i`, so the blend from the slice does
+    not twist (and at `β = 0` this is exactly eq 2.16's `2πi/M`).
+    """
+    phi = jnp.asarray(ring_angles(sides), dtype=ratios.dtype) - beta
+    along = (ratios * chord.half)[:, None] * jnp.cos(phi)[None, :]
+    across = chord.half_normal * jnp.sin(phi)[None, :]
+    return along[..., None] * chord.axis + jnp.broadcast_to(across, along.shape)[..., None] * chord.normal
+
+
+def child_guides(
+    control_points: Float[Array, "c 3"],
+    samples: Float[Array, "c 3"],
+    frames: tuple[Float[Array, "c 3"], Float[Array, "c 3"], Float[Array, "c 3"]],
+    offsets_world: Float[Array, " q"],
+    beta,
+    child_offsets: Float[Array, "q c 3"],
+) -> Float[Array, "q c 3"]:
+    """Child guide control points (eq 2.14, corrected).
+
+    `samples[g] = M(t_g)` at `t_g = u + g/(c−1)(1 − u)`; each is offset by `δ_j` along the
+    split direction transported to `t_g`, `cos β e_x + sin β e_z`, plus the edit offset
+    `R(t_g) D_{j,g}` (`D_{j,0}` forced to 0 so the root stays on the chord).
+
+    Deviation from the printed eq 2.14: the offset points are the points the child guide
+    *passes through* at `n = g/(c−1)`, not its control points. Using samples of a curve as
+    control points does not reproduce the curve, so a child of a curved parent would leave
+    the junction along the chord with a kink; interpolating them makes an unedited child
+    (`δ = 0`, `D = 0`) continue the parent exactly for `c = 4`, as invariant 5 wants.
+    """
+    e_x, e_y, e_z = frames
+    split_dir = jnp.cos(beta) * e_x + jnp.sin(beta) * e_z  # (c, 3)
+    rotation = jnp.stack([e_x, e_y, e_z], axis=-1)  # (c, 3, 3): columns are the axes
+    edits = child_offsets.at[:, 0, :].set(0.0)
+    edits_world = jnp.einsum("gab,jgb->jga", rotation, edits)
+    through = samples[None] + offsets_world[:, None, None] * split_dir[None] + edits_world
+    solve = jnp.asarray(_bspline.interpolation_matrix(control_points.shape[0]), samples.dtype)
+    return jnp.einsum("kg,jgd->jkd", solve, through)
