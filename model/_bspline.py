@@ -17,7 +17,7 @@ from jaxtyping import Array, Float
 DEGREE = 3
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def clamped_knots(control_points: int) -> tuple[float, ...]:
     """The open-uniform knot vector of a clamped cubic B-spline with `control_points` points."""
     if control_points < 4:
@@ -86,7 +86,7 @@ def evaluate_derivative(points: Float[Array, "c 3"], t: Float[Array, " n"]) -> F
     return basis_derivative(t, points.shape[0]) @ points
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def interpolation_matrix(control_points: int) -> np.ndarray:
     """`A` with `A @ samples = control points` of the clamped spline that passes through
     `samples[g]` at `t = g / (c - 1)`, `g = 0..c-1`.

@@ -29,7 +29,9 @@ def safe_normalize(v: Float[Array, "*batch 3"], fallback: Float[Array, "*batch 3
 def any_perpendicular(v: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3"]:
     """A unit vector perpendicular to the unit vector `v` (for degenerate sub-axes)."""
     helper = jnp.where(
-        jnp.abs(v[..., 2:3]) < 0.9, jnp.array([0.0, 0.0, 1.0], v.dtype), jnp.array([1.0, 0.0, 0.0], v.dtype)
+        jnp.abs(v[..., 2:3]) < 0.9,
+        jnp.array([0.0, 0.0, 1.0], v.dtype),
+        jnp.array([1.0, 0.0, 0.0], v.dtype),
     )
     w = helper - jnp.sum(helper * v, axis=-1, keepdims=True) * v
     return w / jnp.linalg.norm(w, axis=-1, keepdims=True)

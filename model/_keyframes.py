@@ -37,4 +37,3 @@ def interpolate_pose(times: Float[Array, " k"], poses: Pose, time) -> Pose:
     span = times[right] - times[left]
     alpha = jnp.clip((time - times[left]) / jnp.where(span > 0, span, 1.0), 0.0, 1.0)
     return jax.tree.map(lambda x: x[left] + alpha * (x[right] - x[left]), poses)
-

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from model import _bspline, _split
+from model import _split
 from model._bundle import Pose, Shape, Topology, check_pose
 from model._frames import guide_frames
 
@@ -93,7 +93,12 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     t_samples = u + (1.0 - u) * jnp.linspace(0.0, 1.0, c, dtype=dtype)
     samples, sx, sy, sz = guide_frames(pose.control_points, pose.sub_axes, t_samples)
     guides = _split.child_guides(
-        pose.control_points, samples, (sx, sy, sz), chord.offsets * w_u, pose.beta, pose.child_offsets
+        pose.control_points,
+        samples,
+        (sx, sy, sz),
+        chord.offsets * w_u,
+        pose.beta,
+        pose.child_offsets,
     )
 
     # Children: slice at the root, blending to their own ellipse (eqs 2.16–2.17).
@@ -113,7 +118,11 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
         scaled = w_child[:, None, None]
         from_slice = _place(jnp.zeros_like(centre), px, pz, scaled * slice_local[None])
         from_ellipse = _place(jnp.zeros_like(centre), cx, cz, scaled * ellipse_local[None])
-        rings = centre[:, None] + (1.0 - blend)[:, None, None] * from_slice + blend[:, None, None] * from_ellipse
+        rings = (
+            centre[:, None]
+            + (1.0 - blend)[:, None, None] * from_slice
+            + blend[:, None, None] * from_ellipse
+        )
         if topology.tip_cap:
             return jnp.concatenate([rings.reshape(-1, 3), centre[-1:]])
         return jnp.concatenate([rings[:-1].reshape(-1, 3), centre[-1:]])
@@ -142,7 +151,7 @@ def _fan(centre: int, ring_first: int, sides: int, outward_is_start: bool):
     return faces
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _faces(topology: Topology) -> np.ndarray:
     M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
     faces: list[tuple[int, int, int]] = []

@@ -74,7 +74,11 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     """
     along = polygon @ chord.axis  # (M,)
     across = polygon @ chord.normal
-    upper, lower = chord.cuts[:-1, None], chord.cuts[1:, None]  # (q, 1)
+    # The outer children own everything beyond the first and last interior cuts: the
+    # polygon reaches past ±h∥ along L when L is not one of the ellipse's axes.
+    inf = jnp.full((1,), jnp.inf, polygon.dtype)
+    upper = jnp.concatenate([inf, chord.cuts[1:-1]])[:, None]  # (q, 1)
+    lower = jnp.concatenate([chord.cuts[1:-1], -inf])[:, None]
     clamped = jnp.clip(along[None, :], lower, upper)  # (q, M)
     rel_along = clamped - chord.offsets[:, None]
     return rel_along[..., None] * chord.axis + across[None, :, None] * chord.normal
@@ -92,7 +96,10 @@ def child_ellipses(
     phi = jnp.asarray(ring_angles(sides), dtype=ratios.dtype) - beta
     along = (ratios * chord.half)[:, None] * jnp.cos(phi)[None, :]
     across = chord.half_normal * jnp.sin(phi)[None, :]
-    return along[..., None] * chord.axis + jnp.broadcast_to(across, along.shape)[..., None] * chord.normal
+    return (
+        along[..., None] * chord.axis
+        + jnp.broadcast_to(across, along.shape)[..., None] * chord.normal
+    )
 
 
 def child_guides(
