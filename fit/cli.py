@@ -45,6 +45,33 @@ def parse_xy(text: str, option: str) -> tuple[float, float]:
 
 
 @app.command()
+def export(
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    out: str = typer.Option(..., "--out", help="FILE.glb, or a folder with --format obj"),
+    format: str = typer.Option("glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"),
+    fps: float | None = typer.Option(None, "--fps", help="bake rate for glb (default: the file's fps)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
+    from fit.export import export_glb, export_obj
+    from fit.formats import load_keyframes
+
+    if fps is not None and fps <= 0:
+        raise HairfitError(f"--fps must be positive, got {fps}")
+    kf = load_keyframes(keyframes)
+    if format == "obj":
+        paths = [str(p) for p in export_obj(kf, out)]
+    elif format == "glb":
+        paths = [str(export_glb(kf, out, fps))]
+    else:
+        raise HairfitError(f"--format must be glb or obj, got {format!r}")
+    if json_out:
+        emit_json({"files": paths})
+    else:
+        typer.echo(f"wrote {len(paths)} file(s): {paths[0]}{' …' if len(paths) > 1 else ''}")
+
+
+@app.command()
 def bench(
     section: str = typer.Argument("all", help="model, raster, fit, preview or all"),
     json_file: str | None = typer.Option(None, "--json", help="also write the figures here"),

@@ -72,7 +72,7 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     M, p, r = topology.sides, topology.rings, topology.child_rings
     c = topology.control_points
     dtype = pose.control_points.dtype
-    u = jnp.clip(pose.u, 0.0, 1.0)
+    u = pose.u
     ratios = pose.ratios
     polygon = _split.section_polygon(shape.a.astype(dtype), shape.b.astype(dtype), M)
 
@@ -88,7 +88,7 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
         parent_vertices = jnp.concatenate([centres[:1], parent[1:].reshape(-1, 3)])
 
     # The split at M(u): chord, child guides (eqs 2.6–2.14).
-    chord = _split.Chord(polygon, ratios, pose.beta)
+    chord = _split.Chord(shape.a.astype(dtype), shape.b.astype(dtype), ratios, pose.beta)
     w_u = taper(u[None], shape.peak, shape.exponent)[0]
     t_samples = u + (1.0 - u) * jnp.linspace(0.0, 1.0, c, dtype=dtype)
     samples, sx, sy, sz = guide_frames(pose.control_points, pose.sub_axes, t_samples)

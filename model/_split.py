@@ -6,6 +6,7 @@ on the *untapered* section polygon; callers scale by the taper `w(t)`.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -24,25 +25,19 @@ def section_polygon(a, b, sides: int) -> Float[Array, "M 2"]:
     return jnp.stack([a * jnp.cos(theta), b * jnp.sin(theta)], axis=-1)
 
 
-def ray_exit(polygon: Float[Array, "M 2"], direction: Float[Array, " 2"]) -> Float[Array, ""]:
-    """Distance from the centre to the polygon's boundary along the unit `direction`.
-
-    Equals `|Q0|` of eqs 2.7–2.11: the ray leaves a convex polygon that contains the
-    origin through the nearest of the edge lines it faces, so the exit distance is
-    `min_i (n_i·A_i) / (n_i·L)` over edges with outward normal `n_i` facing `L`.
-    """
-    a = polygon
-    b = jnp.roll(polygon, -1, axis=0)
-    edge = b - a
-    normal = jnp.stack([edge[:, 1], -edge[:, 0]], axis=-1)  # outward for a CCW polygon
-    facing = normal @ direction
-    ok = facing > 1e-12 * jnp.max(jnp.abs(facing))
-    reach = jnp.sum(normal * a, axis=-1) / jnp.where(ok, facing, 1.0)
-    return jnp.min(jnp.where(ok, reach, jnp.inf))
+def ellipse_radius(a, b, direction: Float[Array, " 2"]) -> Float[Array, ""]:
+    """Distance from the centre to the ellipse `(x/a)² + (z/b)² = 1` along unit `direction`."""
+    return jax.lax.rsqrt((direction[0] / a) ** 2 + (direction[1] / b) ** 2)
 
 
 class Chord:
     """Half-chords and child placement on the untapered section (eqs 2.6–2.13, corrected).
+
+    The half-chords are measured on the ellipse the section polygon is inscribed in,
+    not on the polygon's edges (eqs 2.7–2.11). The two agree whenever `L` points at a
+    polygon vertex, but the polygon's chord has a kink in `β` at every vertex direction
+    (at every multiple of π/2 when 4 divides `M`), which would make `β` non-differentiable
+    exactly where a fit starts; the ellipse's chord is smooth in `β`.
 
     Attributes (all untapered, local `(x, z)`):
         axis: split direction `L = (cos β, sin β)`.
@@ -52,11 +47,11 @@ class Chord:
         offsets: `(q,)` child centre offsets along `L`, `h∥ (1 − 2 c_j)` (corrected eq 2.13).
     """
 
-    def __init__(self, polygon: Float[Array, "M 2"], ratios: Float[Array, " q"], beta):
+    def __init__(self, a, b, ratios: Float[Array, " q"], beta):
         self.axis = jnp.stack([jnp.cos(beta), jnp.sin(beta)])
         self.normal = jnp.stack([-jnp.sin(beta), jnp.cos(beta)])
-        self.half = ray_exit(polygon, self.axis)
-        self.half_normal = ray_exit(polygon, self.normal)
+        self.half = ellipse_radius(a, b, self.axis)
+        self.half_normal = ellipse_radius(a, b, self.normal)
         before = jnp.concatenate([jnp.zeros((1,), ratios.dtype), jnp.cumsum(ratios)])
         self.cuts = self.half * (1.0 - 2.0 * before)
         centre_fraction = before[:-1] + 0.5 * ratios
