@@ -1,0 +1,763 @@
+"""Drawn frame -> target: one hair lock taken out of a drawn key frame (`architecture.md`,
+"Data flow", `fit/extract`).
+
+Conventions
+-----------
+- Images are NumPy arrays, row-major ``(H, W, 3)`` RGB ``uint8``; masks are ``(H, W)`` bool.
+- Points are ``(x, y)`` in continuous pixel coordinates: the pixel in row ``i``, column ``j``
+  covers ``[j, j+1) x [i, i+1)``, so its centre is ``(j + 0.5, i + 0.5)`` (the keyframe
+  file's camera convention).
+- The lock owns half of its outline stroke: its mask boundary runs along the centre of the
+  line art, so two locks that share a line tile the plane without a gap or an overlap.
+
+How a lock is found (`extract_lock`)
+------------------------------------
+1. *Ink*: line art is what is darker than its surroundings at the scale of a stroke: a
+   morphological black-hat of Lab lightness, relative to the local lightness (so light
+   pencil lines on white count, a shadow band on blonde hair does not).
+2. *Cores*: the ink-free space eroded by a disc wider than the largest line gap (3 px):
+   gaps in the line art no longer connect regions, and each connected core is a marker.
+3. *Watershed* of the blurred ink from those markers: every pixel, ink included, goes to
+   the core it reaches through the least ink, so the region boundaries settle on the
+   centre of each stroke and thin tips (erased by the erosion) come back to their lock.
+4. *Merge*: a lock cut into several cores by a narrow neck (not by a line) is joined again:
+   neighbouring regions whose shared border is mostly ink-free are the same region.
+5. `target_from_mask` turns the lock's mask into the fitter's target: contour, signed
+   distance, pruned skeleton, tips, branch points, root and child count.
+
+Steps 1-3 run on the frame upsampled twice (for frames up to 1024 px), so the boundary is
+placed to half a pixel before the mask is averaged back to the frame's size.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
+from scipy import ndimage as ndi
+from skimage.measure import find_contours
+from skimage.morphology import skeletonize
+from skimage.segmentation import watershed
+
+from fit._io import HairfitError
+
+MAX_SIDE = 8192
+"""Frames with more than ``MAX_SIDE ** 2`` pixels are refused before they are decoded."""
+MIN_SIDE = 8
+"""Frames narrower or shorter than this are refused (nothing to take a lock from)."""
+MAX_GAP_PX = 3.0
+"""The widest gap in the line art that still separates two regions, in frame pixels."""
+MAX_LINE_PX = 5.0
+"""The widest line-art stroke recognised as ink, in frame pixels."""
+
+# PIL's own decompression-bomb guard, at the same cap (it raises above twice the value).
+Image.MAX_IMAGE_PIXELS = MAX_SIDE * MAX_SIDE
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """What the fitter matches: one lock of one drawn frame, at the frame's size.
+
+    Attributes:
+        mask: ``(H, W)`` bool, the lock (its boundary on the centre of its outline stroke).
+        contour: ``(N, 2)`` float64, the outer contour in pixel coordinates ``(x, y)``,
+            sub-pixel (on the 0.5 level of the mask), closed (first point repeated last).
+        distance: ``(H, W)`` float32, signed distance in pixels from each pixel centre to the
+            mask boundary: negative inside, positive outside (chamfer terms use ``abs``).
+        skeleton: ``(H, W)`` bool, the pruned skeleton (scikit-image), one pixel wide.
+        tips: ``(K, 2)`` float64, the lock's tips ``(x, y)``, on the mask boundary.
+        branch_points: ``(B, 2)`` float64, the skeleton's branch points ``(x, y)``.
+        root: ``(2,)`` float64, where the lock meets the head or the rest of the hair.
+        children: estimated number of children: the tips beyond the first branch point
+            (1 for an unsplit lock).
+        image_size: ``(H, W)`` of the frame.
+    """
+
+    mask: np.ndarray
+    contour: np.ndarray
+    distance: np.ndarray
+    skeleton: np.ndarray
+    tips: np.ndarray
+    branch_points: np.ndarray
+    root: np.ndarray
+    children: int
+    image_size: tuple[int, int]
+
+    @property
+    def area(self) -> int:
+        """Number of pixels in the mask."""
+        return int(self.mask.sum())
+
+    def as_json(self) -> dict:
+        """The summary `hairfit extract --json` prints: area, root, tips, children."""
+        return {
+            "image_size": list(self.image_size),
+            "area": self.area,
+            "root": [round(float(v), 2) for v in self.root],
+            "tips": [[round(float(v), 2) for v in t] for t in self.tips],
+            "children": int(self.children),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A decoded drawn frame.
+
+    Attributes:
+        rgb: ``(H, W, 3)`` uint8, transparent pixels composited onto white.
+        background: ``(H, W)`` bool, pixels the file marks transparent (alpha < 50%), or
+            all False for a file without alpha.
+        path: where it was read from (for messages), or None.
+    """
+
+    rgb: np.ndarray
+    background: np.ndarray
+    path: str | None = None
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+
+
+def load_frame(path: str | os.PathLike) -> Frame:
+    """Read a drawn frame (PNG, JPEG, WebP, ...; RGB, RGBA, grey or palette).
+
+    The size is read from the header and checked before any pixel is decoded, so a
+    decompression bomb is refused cheaply. EXIF orientation is applied.
+
+    Raises:
+        HairfitError: missing or unreadable file, not an image, an image smaller than
+            ``MIN_SIDE`` or with more than ``MAX_SIDE ** 2`` pixels; the message names the file.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise HairfitError(f"{p}: no such file")
+    if p.is_dir():
+        raise HairfitError(f"{p}: is a folder, not an image")
+    if p.stat().st_size == 0:
+        raise HairfitError(f"{p}: empty file, not an image")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(p) as im:
+                w, h = im.size
+                if w * h > MAX_SIDE * MAX_SIDE:
+                    raise HairfitError(
+                        f"{p}: {w}x{h} pixels is over the {MAX_SIDE}x{MAX_SIDE} limit; "
+                        "downscale the frame first"
+                    )
+                if w < MIN_SIDE or h < MIN_SIDE:
+                    raise HairfitError(
+                        f"{p}: {w}x{h} pixels is too small to hold a lock "
+                        f"(at least {MIN_SIDE}x{MIN_SIDE})"
+                    )
+                im = ImageOps.exif_transpose(im)
+                im.load()
+                rgb, alpha = _to_rgb_alpha(im)
+    except HairfitError:
+        raise
+    except (UnidentifiedImageError, Image.DecompressionBombError) as error:
+        raise HairfitError(f"{p}: not an image this tool can read ({error})") from None
+    except (OSError, SyntaxError, ValueError) as error:
+        raise HairfitError(f"{p}: unreadable image ({error})") from None
+    if alpha is None:
+        return Frame(rgb=rgb, background=np.zeros(rgb.shape[:2], bool), path=str(p))
+    a = alpha.astype(np.float32)[..., None] / 255.0
+    rgb = np.round(rgb.astype(np.float32) * a + 255.0 * (1.0 - a)).astype(np.uint8)
+    return Frame(rgb=rgb, background=alpha < 128, path=str(p))
+
+
+def _to_rgb_alpha(im: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
+    if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+        grey = np.asarray(im, dtype=np.float64)
+        top = 65535.0 if grey.max() > 255 else 255.0
+        grey = np.clip(np.round(grey / top * 255.0), 0, 255).astype(np.uint8)
+        return np.repeat(grey[..., None], 3, axis=2), None
+    has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)
+    if has_alpha:
+        rgba = np.asarray(im.convert("RGBA"))
+        return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3])
+    return np.ascontiguousarray(np.asarray(im.convert("RGB"))), None
+
+
+# --------------------------------------------------------------------------------------------
+# Segmentation
+
+
+@dataclass(frozen=True, eq=False)
+class _Regions:
+    labels: np.ndarray  # (h, w) int32 at the working scale, every pixel labelled (>= 1)
+    ink: np.ndarray  # (h, w) bool at the working scale
+    scale: int
+    background_label: int
+
+
+def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ink mask and a continuous ink strength (>= 1 on ink) at the working scale."""
+    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    light = lab[..., 0]
+    if scale > 1:
+        light = cv2.resize(light, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    # A light blur takes the edge off JPEG noise without erasing 1 px pencil lines.
+    light = cv2.GaussianBlur(light, (0, 0), 0.35 * scale)
+    # Closing fills dark valleys narrower than the disc: strokes, but not whole locks.
+    size = int(2 * round(MAX_LINE_PX * scale / 2) + 1)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    closed = cv2.morphologyEx(light, cv2.MORPH_CLOSE, disc)
+    blackhat = closed - light
+    # Relative to the local lightness: a pencil line on white is ink, a shadow band on
+    # pale hair (darker by ~15%) is not.
+    threshold = np.maximum(8.0, 0.25 * closed)
+    strength = blackhat / threshold
+    ink = strength > 1.0
+    # Doubled and sketchy strokes a pixel apart are one line.
+    k = 2 * scale + 1
+    ink = cv2.morphologyEx(
+        ink.astype(np.uint8),
+        cv2.MORPH_CLOSE,
+        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)),
+    ).astype(bool)
+    return ink, strength
+
+
+def _regions(frame: Frame) -> _Regions:
+    rgb = frame.rgb
+    h, w = rgb.shape[:2]
+    scale = 2 if max(h, w) <= 1024 else 1
+    ink, strength = _ink_strength(rgb, scale)
+    if frame.background.any():
+        bg = frame.background
+        if scale > 1:
+            bg = cv2.resize(
+                bg.astype(np.uint8), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST
+            ).astype(bool)
+        ink = ink & ~bg
+    free = ~ink
+    # Erode by a disc wider than the widest gap: gaps stop connecting cores.
+    r = int(np.ceil((MAX_GAP_PX / 2 + 1.0) * scale))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    cores = cv2.erode(free.astype(np.uint8), disc, borderType=cv2.BORDER_REPLICATE)
+    n, markers = cv2.connectedComponents(cores, connectivity=4)
+    if n <= 1:
+        markers = np.ones(ink.shape, np.int32)
+    # Unclipped: where a dark thin tip is itself taken for ink, its darker outline still
+    # stands above it as a ridge and the tip floods from its lock.
+    elevation = cv2.GaussianBlur(
+        np.clip(strength, 0.0, 8.0).astype(np.float32), (0, 0), 0.5 * scale
+    )
+    labels = watershed(elevation, markers, connectivity=1).astype(np.int32)
+    border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    counts = np.bincount(border, minlength=labels.max() + 1)
+    background_label = int(np.argmax(counts))
+    return _Regions(labels=labels, ink=ink, scale=scale, background_label=background_label)
+
+
+def _region_adjacency(labels: np.ndarray, ink: np.ndarray, label: int):
+    """For each label touching `label`: (number of touching pixel pairs, how many of them ink)."""
+    total: dict[int, int] = {}
+    inky: dict[int, int] = {}
+    for a, b, ia, ib in (
+        (labels[:, :-1], labels[:, 1:], ink[:, :-1], ink[:, 1:]),
+        (labels[:-1], labels[1:], ink[:-1], ink[1:]),
+    ):
+        for mine, other, im, io in ((a, b, ia, ib), (b, a, ib, ia)):
+            sel = (mine == label) & (other != label)
+            if not sel.any():
+                continue
+            others = other[sel]
+            is_ink = (im | io)[sel]
+            for lab, cnt in zip(*np.unique(others, return_counts=True), strict=True):
+                total[int(lab)] = total.get(int(lab), 0) + int(cnt)
+            for lab, cnt in zip(*np.unique(others[is_ink], return_counts=True), strict=True):
+                inky[int(lab)] = inky.get(int(lab), 0) + int(cnt)
+    return {lab: (t, inky.get(lab, 0)) for lab, t in total.items()}
+
+
+def _grow_through_necks(regions: _Regions, label: int) -> np.ndarray:
+    """Join to `label` the regions it meets across a narrow ink-free border (a neck that the
+    erosion cut, not a line)."""
+    labels = regions.labels.copy()
+    for _ in range(64):
+        adjacency = _region_adjacency(labels, regions.ink, label)
+        # A neck cut by the erosion: an ink-free crossing with at most a stroke's width
+        # of ink at each end. A line between two regions is long and mostly ink, even
+        # where it has a gap.
+        ends = 4.0 * MAX_LINE_PX * regions.scale
+        joined = [
+            other
+            for other, (total, inky) in adjacency.items()
+            if other != regions.background_label
+            and total - inky >= 2 * regions.scale
+            and inky <= (total - inky) + ends
+        ]
+        if not joined:
+            break
+        labels[np.isin(labels, joined)] = label
+    return labels == label
+
+
+def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.ndarray:
+    """Give the lock the thin tips that its outline strokes swallowed.
+
+    Where a tip is narrower than its outline stroke the two strokes merge into one dark
+    line, and the watershed splits that line down its middle between the surroundings.
+    Such a line shows as an ink-skeleton branch that starts on the lock's boundary and ends
+    free, with a single other region around it: the lock gets the branch (its medial line).
+    """
+    s = regions.scale
+    ink_skel = skeletonize(regions.ink)
+    nb = _neighbour_count(ink_skel) * ink_skel
+    ends = np.argwhere(ink_skel & (nb == 1))
+    if len(ends) == 0:
+        return lock
+    outside = ndi.distance_transform_edt(~lock)
+    near = outside <= 2.0 * s
+    out = lock.copy()
+    max_len = 30.0 * s
+    h, w = lock.shape
+    for r0, c0 in ends:
+        if near[r0, c0]:
+            continue
+        path = _trace(ink_skel, nb, (int(r0), int(c0)))
+        j = path[-1]
+        if nb[j] < 3 or not near[j] or _path_length(path) > max_len:
+            continue
+        d = np.array([outside[p] for p in path])
+        if d.max() < 3.0 * s or np.median(d) < 1.5 * s:
+            continue
+        rr = np.array([p[0] for p in path])
+        cc = np.array([p[1] for p in path])
+        r_lo, r_hi = max(rr.min() - 3 * s, 0), min(rr.max() + 3 * s + 1, h)
+        c_lo, c_hi = max(cc.min() - 3 * s, 0), min(cc.max() + 3 * s + 1, w)
+        branch = np.zeros((r_hi - r_lo, c_hi - c_lo), bool)
+        branch[rr - r_lo, cc - c_lo] = True
+        ring = cv2.dilate(branch.astype(np.uint8), np.ones((6 * s + 1, 6 * s + 1), np.uint8)) > 0
+        around = regions.labels[r_lo:r_hi, c_lo:c_hi][ring & ~lock[r_lo:r_hi, c_lo:c_hi]]
+        if len(np.unique(around[around != label])) != 1:
+            continue
+        grown = cv2.dilate(branch.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        out[r_lo:r_hi, c_lo:c_hi] |= grown
+    return out
+
+
+def _downscale_mask(mask: np.ndarray, scale: int, shape: tuple[int, int]) -> np.ndarray:
+    if scale == 1:
+        return mask
+    cover = cv2.resize(mask.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    return cover >= 0.5
+
+
+def _largest_component(mask: np.ndarray, near: tuple[int, int] | None = None) -> np.ndarray:
+    n, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask.astype(bool)
+    if near is not None and comp[near[1], near[0]] > 0:
+        return comp == comp[near[1], near[0]]
+    sizes = np.bincount(comp.ravel())
+    sizes[0] = 0
+    return comp == int(np.argmax(sizes))
+
+
+def extract_lock(
+    image: Frame | np.ndarray | str | os.PathLike,
+    seed: tuple[float, float] | None = None,
+    color: tuple[int, int, int] | str | None = None,
+    mask: np.ndarray | None = None,
+    root: tuple[float, float] | None = None,
+) -> Target:
+    """Take one lock out of a drawn frame, as a person would see it.
+
+    Args:
+        image: a `Frame` from `load_frame`, a path, or an ``(H, W, 3)`` uint8 RGB array
+            (``(H, W)`` grey and ``(H, W, 4)`` RGBA arrays are accepted too).
+        seed: ``(x, y)`` pixel inside the lock.
+        color: the lock's fill colour ``(r, g, b)`` or ``"#rrggbb"``: the lock is the region
+            around the largest patch of (near) that colour.
+        mask: ``(H, W)`` bool, a mask the user painted: used as the lock's mask as it is.
+        root: ``(x, y)`` where the lock meets the head, if known; else it is estimated.
+
+    Exactly one of `seed`, `color`, `mask` is given.
+
+    Raises:
+        HairfitError: a seed outside the frame or on the background, no lock found.
+    """
+    frame = _as_frame(image)
+    name = frame.path or "frame"
+    h, w = frame.rgb.shape[:2]
+    given = [v is not None for v in (seed, color, mask)]
+    if sum(given) != 1:
+        raise ValueError("extract_lock takes exactly one of seed=, color=, mask=")
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != (h, w):
+            raise HairfitError(
+                f"{name}: the mask is {mask.shape[1]}x{mask.shape[0]} pixels, the frame {w}x{h}"
+            )
+        return target_from_mask(mask.astype(bool), root=root, name=name)
+
+    regions = _regions(frame)
+    if color is not None:
+        seed = _seed_from_color(frame, regions, color, name)
+    sx, sy = seed
+    if not (0 <= sx < w and 0 <= sy < h):
+        raise HairfitError(f"{name}: seed ({sx:g}, {sy:g}) is outside the {w}x{h} frame")
+    col, row = int(sx), int(sy)
+    if frame.background[row, col]:
+        raise HairfitError(f"{name}: seed ({sx:g}, {sy:g}) is on the transparent background")
+    s = regions.scale
+    label = int(regions.labels[row * s + s // 2, col * s + s // 2])
+    if label == regions.background_label:
+        raise HairfitError(
+            f"{name}: seed ({sx:g}, {sy:g}) is on the background (the region around the "
+            "frame's border), not on a lock"
+        )
+    big = _grow_through_necks(regions, label)
+    big = _claim_tip_strokes(big, regions, label)
+    lock = _downscale_mask(big, s, (h, w))
+    lock &= ~frame.background
+    if not lock.any():
+        raise HairfitError(f"{name}: no lock found at seed ({sx:g}, {sy:g})")
+    lock = _largest_component(lock, near=(col, row))
+    lock = ndi.binary_fill_holes(lock)
+    if lock.sum() < 16:
+        raise HairfitError(
+            f"{name}: no lock found at seed ({sx:g}, {sy:g}): the region there has only "
+            f"{int(lock.sum())} pixels"
+        )
+    return target_from_mask(lock, root=root, name=name)
+
+
+def _as_frame(image) -> Frame:
+    if isinstance(image, Frame):
+        return image
+    if isinstance(image, str | os.PathLike):
+        return load_frame(image)
+    arr = np.asarray(image)
+    if arr.dtype != np.uint8:
+        raise ValueError(f"image must be a uint8 array, got dtype {arr.dtype}")
+    if arr.ndim == 2:
+        arr = np.repeat(arr[..., None], 3, axis=2)
+    if arr.ndim != 3 or arr.shape[2] not in (3, 4):
+        raise ValueError(f"image must be (H, W), (H, W, 3) or (H, W, 4), got {arr.shape}")
+    if min(arr.shape[:2]) < MIN_SIDE:
+        raise HairfitError(f"frame: {arr.shape[1]}x{arr.shape[0]} pixels is too small")
+    if arr.shape[2] == 4:
+        a = arr[..., 3:].astype(np.float32) / 255.0
+        rgb = np.round(arr[..., :3] * a + 255.0 * (1 - a)).astype(np.uint8)
+        return Frame(rgb=rgb, background=arr[..., 3] < 128)
+    return Frame(rgb=np.ascontiguousarray(arr), background=np.zeros(arr.shape[:2], bool))
+
+
+def parse_color(color: tuple[int, int, int] | str) -> tuple[int, int, int]:
+    """``"#rrggbb"``, ``"r,g,b"`` or a 3-tuple -> ``(r, g, b)`` ints in 0..255."""
+    if isinstance(color, str):
+        text = color.strip()
+        try:
+            if text.startswith("#") and len(text) == 7:
+                return tuple(int(text[i : i + 2], 16) for i in (1, 3, 5))  # type: ignore[return-value]
+            parts = [int(v) for v in text.split(",")]
+        except ValueError:
+            parts = []
+        if len(parts) != 3 or not all(0 <= v <= 255 for v in parts):
+            raise HairfitError(f"--color takes #rrggbb or R,G,B (0-255), got {color!r}")
+        return tuple(parts)  # type: ignore[return-value]
+    rgb = tuple(int(v) for v in color)
+    if len(rgb) != 3 or not all(0 <= v <= 255 for v in rgb):
+        raise ValueError(f"color must be three values in 0..255, got {color!r}")
+    return rgb  # type: ignore[return-value]
+
+
+def _seed_from_color(frame: Frame, regions: _Regions, color, name: str) -> tuple[float, float]:
+    rgb = parse_color(color)
+    lab = cv2.cvtColor(frame.rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    ref = cv2.cvtColor(np.array([[rgb]], np.float32) / 255.0, cv2.COLOR_RGB2Lab)[0, 0]
+    near = np.linalg.norm(lab - ref, axis=2) < 12.0
+    s = regions.scale
+    ink = regions.ink[s // 2 :: s, s // 2 :: s][: near.shape[0], : near.shape[1]]
+    near &= ~ink & ~frame.background
+    bg = regions.labels[s // 2 :: s, s // 2 :: s][: near.shape[0], : near.shape[1]]
+    near &= bg != regions.background_label
+    if near.sum() < 16:
+        hexa = "#{:02x}{:02x}{:02x}".format(*rgb)
+        raise HairfitError(f"{name}: no lock of colour {hexa} found")
+    patch = _largest_component(near)
+    dist = cv2.distanceTransform(patch.astype(np.uint8), cv2.DIST_L2, 5)
+    row, col = np.unravel_index(int(np.argmax(dist)), dist.shape)
+    return float(col) + 0.5, float(row) + 0.5
+
+
+# --------------------------------------------------------------------------------------------
+# Mask -> target
+
+_NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+def _neighbour_count(skel: np.ndarray) -> np.ndarray:
+    k = np.ones((3, 3), np.float32)
+    k[1, 1] = 0
+    return cv2.filter2D(skel.astype(np.float32), -1, k, borderType=cv2.BORDER_CONSTANT).astype(int)
+
+
+def _trace(skel: np.ndarray, nb: np.ndarray, start: tuple[int, int]) -> list[tuple[int, int]]:
+    """Pixels from an end point up to (and including) the first junction or other end."""
+    path = [start]
+    seen = {start}
+    cur = start
+    h, w = skel.shape
+    while True:
+        nxt = None
+        for dr, dc in _NEIGHBOURS:
+            r, c = cur[0] + dr, cur[1] + dc
+            if 0 <= r < h and 0 <= c < w and skel[r, c] and (r, c) not in seen:
+                # Prefer 4-neighbours so a diagonal step does not skip a junction pixel.
+                if nxt is None or (dr == 0 or dc == 0):
+                    nxt = (r, c)
+                    if dr == 0 or dc == 0:
+                        break
+        if nxt is None:
+            return path
+        path.append(nxt)
+        seen.add(nxt)
+        if nb[nxt] >= 3:
+            return path
+        cur = nxt
+
+
+def _path_length(path: list[tuple[int, int]]) -> float:
+    if len(path) < 2:
+        return 0.0
+    p = np.asarray(path, float)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def _prune(skel: np.ndarray, dist_in: np.ndarray) -> np.ndarray:
+    """Remove spurs: end branches that stick out of their junction's inscribed disc by less
+    than ``max(3 px, 0.6 x its radius)`` (boundary noise, corners of a blunt end)."""
+    skel = skel.copy()
+    for _ in range(50):
+        nb = _neighbour_count(skel) * skel
+        ends = list(zip(*np.nonzero(skel & (nb == 1)), strict=True))
+        spurs = []
+        for e in ends:
+            path = _trace(skel, nb, (int(e[0]), int(e[1])))
+            j = path[-1]
+            if nb[j] < 3:
+                continue  # a bare path: nothing to prune
+            length = _path_length(path)
+            protrusion = length + dist_in[e] - dist_in[j]
+            if protrusion < max(3.0, 0.6 * dist_in[j]):
+                spurs.append((protrusion, path[:-1]))
+        if not spurs:
+            break
+        # Prune the smallest spur at each junction first; the rest are judged again next round.
+        spurs.sort(key=lambda s: s[0])
+        removed_near: set[tuple[int, int]] = set()
+        for _, path in spurs:
+            if any(p in removed_near for p in path):
+                continue
+            for p in path:
+                skel[p] = False
+            removed_near.update(path)
+        skel = skeletonize(skel)
+    return skel
+
+
+def _extend_to_boundary(mask: np.ndarray, path: list[tuple[int, int]], back: float) -> np.ndarray:
+    """March from an end point of the skeleton out along its direction to the mask boundary;
+    returns (x, y) in pixel coordinates."""
+    end = np.asarray(path[0], float)
+    length = 0.0
+    ref = end
+    for a, b in zip(path[:-1], path[1:], strict=False):
+        length += float(np.hypot(a[0] - b[0], a[1] - b[1]))
+        ref = np.asarray(b, float)
+        if length >= back:
+            break
+    d = end - ref
+    n = float(np.linalg.norm(d))
+    h, w = mask.shape
+    if n < 1e-6:
+        return np.array([end[1] + 0.5, end[0] + 0.5])
+    return _march(mask, end, d / n)
+
+
+def _radius_near_end(path: list[tuple[int, int]], dist_in: np.ndarray, reach: float) -> float:
+    best = float(dist_in[path[0]])
+    length = 0.0
+    for a, b in zip(path[:-1], path[1:], strict=False):
+        length += float(np.hypot(a[0] - b[0], a[1] - b[1]))
+        if length > reach:
+            break
+        best = max(best, float(dist_in[b]))
+    return best
+
+
+def _root_from_branch(mask: np.ndarray, path: list[tuple[int, int]], dist_in: np.ndarray):
+    """The root on the boundary of the lock's blunt end: a ray along the trunk's axis, cast
+    from well inside the trunk (past the skeleton's corner branches) out through the end."""
+    p = np.asarray(path, float)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    radius = max(2.0, float(max(dist_in[q] for q in path[: max(2, len(path) // 3)])))
+    a = min(2.5 * radius, 0.5 * arc[-1])
+    b = min(a + 2.0 * radius, arc[-1])
+    ia, ib = int(np.searchsorted(arc, a)), int(np.searchsorted(arc, b))
+    ia, ib = min(ia, len(p) - 1), min(ib, len(p) - 1)
+    if ib - ia < 2:
+        return _extend_to_boundary(mask, path, 3.0)
+    seg = p[ia : ib + 1]
+    # Axis by least squares over the segment, oriented towards the end.
+    centre = seg.mean(axis=0)
+    _, _, vt = np.linalg.svd(seg - centre)
+    d = vt[0]
+    if d @ (p[0] - p[ib]) < 0:
+        d = -d
+    start = p[ia]
+    return _march(mask, start, d)
+
+
+def _march(mask: np.ndarray, start: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """From `start` (row, col) along unit `d` until the mask ends; returns (x, y)."""
+    h, w = mask.shape
+    pos = start.astype(float).copy()
+    for _ in range(int(4 * (h + w))):
+        q = pos + 0.25 * d
+        r, c = int(np.floor(q[0] + 0.5)), int(np.floor(q[1] + 0.5))
+        if not (0 <= r < h and 0 <= c < w) or not mask[r, c]:
+            break
+        pos = q
+    pos = pos + 0.5 * d
+    return np.array([pos[1] + 0.5, pos[0] + 0.5])
+
+
+def target_from_mask(
+    mask: np.ndarray, root: tuple[float, float] | None = None, name: str = "mask"
+) -> Target:
+    """Build the fitter's target from a lock's mask (extracted, or painted by the user).
+
+    The mask's largest 8-connected component is kept and its holes filled. The root, when
+    not given, is the skeleton end with the widest lock around it (a lock hangs from a
+    blunt end and tapers to its tips), carried out to the boundary along the skeleton.
+
+    Args:
+        mask: ``(H, W)`` bool (or 0/1, 0/255) array.
+        root: ``(x, y)`` pixel coordinates of the root, or None to estimate it.
+        name: the file or frame named in error messages.
+
+    Raises:
+        HairfitError: an empty mask.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be a 2-D array, got shape {mask.shape}")
+    mask = mask.astype(bool)
+    if not mask.any():
+        raise HairfitError(f"{name}: no lock found (the mask is empty)")
+    mask = ndi.binary_fill_holes(_largest_component(mask))
+    h, w = mask.shape
+
+    contours = find_contours(np.pad(mask, 1).astype(np.float32), 0.5)
+    outer = max(contours, key=len)
+    contour = np.stack([outer[:, 1] - 1 + 0.5, outer[:, 0] - 1 + 0.5], axis=1)
+
+    dist_in = ndi.distance_transform_edt(mask)
+    dist_out = ndi.distance_transform_edt(~mask)
+    distance = np.where(mask, -(dist_in - 0.5), dist_out - 0.5).astype(np.float32)
+
+    # Skeleton of a lightly smoothed mask: fewer spurs from pixel steps.
+    smooth = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 1.0) >= 0.5
+    smooth &= mask
+    if smooth.sum() < 4:
+        smooth = mask
+    skel = _prune(skeletonize(smooth), dist_in)
+
+    nb = _neighbour_count(skel) * skel
+    ends = [(int(r), int(c)) for r, c in zip(*np.nonzero(skel & (nb == 1)), strict=True)]
+    junction = skel & (nb >= 3)
+    n_j, jlab = cv2.connectedComponents(junction.astype(np.uint8), connectivity=8)
+    branch_points = np.array(
+        [
+            [np.mean(np.nonzero(jlab == i)[1]) + 0.5, np.mean(np.nonzero(jlab == i)[0]) + 0.5]
+            for i in range(1, n_j)
+        ],
+        float,
+    ).reshape(-1, 2)
+
+    if not ends:  # a round blob: its skeleton is a point or a loop
+        rr, cc = np.nonzero(skel if skel.any() else mask)
+        centre = np.array([cc.mean() + 0.5, rr.mean() + 0.5])
+        root_xy = np.asarray(root, float) if root is not None else centre
+        return Target(
+            mask=mask,
+            contour=contour,
+            distance=distance,
+            skeleton=skel,
+            tips=np.zeros((0, 2)),
+            branch_points=branch_points,
+            root=root_xy,
+            children=0,
+            image_size=(h, w),
+        )
+
+    paths = [_trace(skel, nb, e) for e in ends]
+    # How wide the lock is near each end: the largest inscribed radius within a reach of
+    # it (long enough to get past the corner branches of a blunt end).
+    reach = max(15.0, 0.1 * float(skel.sum()))
+    widths_near = [_radius_near_end(path, dist_in, reach) for path in paths]
+    points = [_extend_to_boundary(mask, p, max(3.0, 2.0 * dist_in[p[0]])) for p in paths]
+    if root is not None:
+        root_xy = np.asarray(root, float)
+        root_end = int(np.argmin([np.linalg.norm(p - root_xy) for p in points]))
+    else:
+        root_end = int(np.argmax(widths_near))
+        root_xy = _root_from_branch(mask, paths[root_end], dist_in)
+    tips = np.array([p for i, p in enumerate(points) if i != root_end], float).reshape(-1, 2)
+    children = max(1, len(tips)) if len(ends) >= 2 else 1
+    return Target(
+        mask=mask,
+        contour=contour,
+        distance=distance,
+        skeleton=skel,
+        tips=tips,
+        branch_points=branch_points,
+        root=root_xy,
+        children=int(children),
+        image_size=(h, w),
+    )
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two ``(H, W)`` bool masks (1.0 when both are empty)."""
+    a = np.asarray(a, bool)
+    b = np.asarray(b, bool)
+    union = np.logical_or(a, b).sum()
+    return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+def draw_target(rgb: np.ndarray, target: Target, truth: dict | None = None) -> np.ndarray:
+    """The frame with the target drawn on (contact sheets): mask tinted, contour in green,
+    skeleton in blue, tips as red dots, root as a yellow ring, branch points as cyan dots;
+    with ground truth, its tips and root as white crosses. Returns ``(H, W, 3)`` uint8."""
+    out = rgb.astype(np.float32).copy()
+    tint = np.array([255, 0, 255], np.float32)
+    out[target.mask] = 0.65 * out[target.mask] + 0.35 * tint
+    out = out.astype(np.uint8)
+    out = np.ascontiguousarray(out)
+    cnt = np.round(target.contour * 4).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(out, [cnt], True, (0, 200, 0), 1, cv2.LINE_AA, shift=2)
+    out[target.skeleton] = (0, 90, 255)
+    for bx, by in target.branch_points:
+        cv2.circle(out, (int(bx), int(by)), 2, (0, 230, 230), -1)
+    for tx, ty in target.tips:
+        cv2.circle(out, (int(tx), int(ty)), 3, (255, 0, 0), -1)
+    rx, ry = target.root
+    cv2.circle(out, (int(rx), int(ry)), 5, (255, 220, 0), 2)
+    if truth is not None:
+        for x, y in [*truth.get("tips", []), truth["root"]] if "root" in truth else truth["tips"]:
+            x, y = int(round(x)), int(round(y))
+            cv2.drawMarker(out, (x, y), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 7, 1)
+    return out
