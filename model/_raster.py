@@ -377,7 +377,8 @@ def soft_silhouette(
         settings.capacity,
     )
     core = _make_core(image_size, settings.tile, settings.x_cut)
-    tiled = core(tri[k], sigma, tile_id, valid)
+    tri_pairs, tile_id, valid = jax.lax.optimization_barrier((tri[k], tile_id, valid))
+    tiled = core(tri_pairs, sigma, tile_id, valid)
     image = _untile(tiled, image_size, settings.tile)
     overflow = jnp.maximum(needed - settings.capacity, 0)
     return SilhouetteResult(image=image, needed=needed, overflow=overflow)

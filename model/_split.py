@@ -61,22 +61,34 @@ class Chord:
 def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q M 2"]:
     """Each child's root ring: the slice of the section between its two cut lines.
 
-    Vertex `i` of child `j` is the parent vertex `P_i` with its coordinate along `L`
-    clamped into child `j`'s band, so every parent vertex lies on exactly one child's
-    ring unchanged (the union's outline — its extent in every direction — is the
-    parent's), outer arcs follow the parent polygon and cut sides are straight. Returned
+    Vertex `i` of child `j` is where the segment from the child's centre (on the chord) to
+    the parent vertex `P_i` leaves child `j`'s band: `P_i` itself when it lies in the band,
+    else the crossing with the cut line. The parent polygon is convex, so these points lie
+    on the slice's boundary, in order, all distinct, and move continuously with the
+    parameters. Every parent vertex lies unchanged on exactly one child's ring, so the
+    union's extent in every direction is the parent's. (The slice's corners themselves are
+    not vertices: the resampled rings miss slivers there, inside the outline.) Returned
     relative to each child's centre, untapered, in local `(x, z)`.
     """
     along = polygon @ chord.axis  # (M,)
-    across = polygon @ chord.normal
+    inner = chord.cuts[1:-1]  # (q − 1,)
     # The outer children own everything beyond the first and last interior cuts: the
     # polygon reaches past ±h∥ along L when L is not one of the ellipse's axes.
     inf = jnp.full((1,), jnp.inf, polygon.dtype)
-    upper = jnp.concatenate([inf, chord.cuts[1:-1]])[:, None]  # (q, 1)
-    lower = jnp.concatenate([chord.cuts[1:-1], -inf])[:, None]
-    clamped = jnp.clip(along[None, :], lower, upper)  # (q, M)
-    rel_along = clamped - chord.offsets[:, None]
-    return rel_along[..., None] * chord.axis + across[None, :, None] * chord.normal
+    upper = jnp.concatenate([inf, inner])[:, None]  # (q, 1)
+    lower = jnp.concatenate([inner, -inf])[:, None]
+    centre = chord.offsets[:, None]  # (q, 1), along L; across L⊥ it is 0
+    reach = along[None, :] - centre  # (q, M)
+    beyond_upper = along[None, :] > upper
+    beyond_lower = along[None, :] < lower
+    safe_reach = jnp.where(beyond_upper | beyond_lower, reach, 1.0)
+    fraction = jnp.where(
+        beyond_upper,
+        (upper - centre) / safe_reach,
+        jnp.where(beyond_lower, (lower - centre) / safe_reach, 1.0),
+    )
+    centre_point = chord.offsets[:, None, None] * chord.axis  # (q, 1, 2)
+    return fraction[..., None] * (polygon[None] - centre_point)
 
 
 def child_ellipses(

@@ -30,7 +30,8 @@ def hard_mask(vertices, faces, rotation=None, size=256, scale=160.0, origin=(128
     px = np.stack([origin[0] + scale * v[:, 0], origin[1] - scale * v[:, 1]], axis=1)
     fixed = np.round(px * 16 - 8).astype(np.int32)  # pixel centres at +0.5
     mask = np.zeros((size, size), np.uint8)
-    cv2.fillPoly(mask, [fixed[f] for f in np.asarray(faces)], 1, lineType=cv2.LINE_8, shift=4)
+    for face in np.asarray(faces):  # one by one: fillPoly of many polygons fills their XOR
+        cv2.fillConvexPoly(mask, fixed[face], 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
 
 
