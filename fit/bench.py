@@ -32,7 +32,12 @@ def _sections() -> dict[str, Callable[[], dict]]:
 
         return bench_model()
 
-    return {"model": model}
+    def preview():
+        from fit._bench_preview import bench_preview
+
+        return bench_preview()
+
+    return {"model": model, "preview": preview}
 
 
 def run_bench(section: str, json_file: str | None) -> dict:

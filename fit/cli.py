@@ -44,6 +44,31 @@ def parse_xy(text: str, option: str) -> tuple[float, float]:
     return x, y
 
 
+VARIADIC_OPTIONS = ("--frames", "--masks")
+"""Options that take several values after one flag (`--frames A.png B.png`), as the contract
+writes them; click wants the flag repeated, so `spread_variadic_options` repeats it."""
+
+
+def spread_variadic_options(argv: list[str]) -> list[str]:
+    """`--frames A B --json` → `--frames A --frames B --json` for the `VARIADIC_OPTIONS`.
+
+    The values run up to the next token that starts with `-` (or the end).
+    """
+    out: list[str] = []
+    current = None
+    for token in argv:
+        if token in VARIADIC_OPTIONS:
+            current = token
+            continue
+        if token.startswith("-"):
+            current = None
+        elif current is not None:
+            out.extend([current, token])
+            continue
+        out.append(token)
+    return out
+
+
 @app.command()
 def export(
     keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
@@ -72,6 +97,125 @@ def export(
 
 
 @app.command()
+def score(
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    frames: list[str] = typer.Option(
+        ..., "--frames", help="the drawn frames, one per keyframe, in order"
+    ),
+    masks: list[str] | None = typer.Option(
+        None, "--masks", help="the reference masks, one per frame (8-bit, lock white)"
+    ),
+    seed: str | None = typer.Option(
+        None, "--seed", help="X,Y: extract each frame's lock under this pixel instead"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Score each keyframe's silhouette against the drawn lock: IoU, boundary F (2 px), chamfer, Hausdorff95."""
+    from fit.score import score_keyframe_file
+
+    if masks and seed is not None:
+        raise HairfitError("give either --masks or --seed, not both")
+    xy = parse_xy(seed, "--seed") if seed is not None else None
+    result = score_keyframe_file(keyframes, list(frames), list(masks) if masks else None, xy)
+    if json_out:
+        emit_json(result)
+        return
+    keys = ("iou", "boundary_f", "chamfer_px", "hausdorff95_px")
+    typer.echo(f"{'frame':<32} {'key':>6} " + " ".join(f"{k:>14}" for k in keys))
+    for row in result["frames"]:
+        name = row["frame"] if len(row["frame"]) <= 32 else "…" + row["frame"][-31:]
+        typer.echo(
+            f"{name:<32} {row['keyframe']:>6g} " + " ".join(f"{row[k]:>14.4f}" for k in keys)
+        )
+    mean = result["mean"]
+    typer.echo(f"{'mean':<32} {'':>6} " + " ".join(f"{mean[k]:>14.4f}" for k in keys))
+
+
+@app.command()
+def preview(
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    frames: list[str] | None = typer.Option(
+        None, "--frames", help="drawn frames for --mode overlay, one per keyframe"
+    ),
+    out: str | None = typer.Option(
+        None, "--out", help="OUT.gif, OUT.mp4 or a folder (default: named after KEYFRAMES)"
+    ),
+    fps: float | None = typer.Option(
+        None, "--fps", help="frame rate of the animation (default: the file's)"
+    ),
+    size: int | None = typer.Option(
+        None, "--size", help="longer image side in pixels (default: the camera's)"
+    ),
+    mode: str = typer.Option(
+        "toon", "--mode", help="toon (animation), silhouette (mask PNG per keyframe) or overlay"
+    ),
+    turntable: bool = typer.Option(
+        False, "--turntable", help="orbit the camera once about the vertical axis"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Render the keyframes: a toon animation, each keyframe's silhouette, or overlays on the drawn frames."""
+    from fit.preview import preview as run_preview
+
+    summary = run_preview(
+        keyframes,
+        frames=list(frames) if frames else None,
+        out=out,
+        fps=fps,
+        size=size,
+        mode=mode,
+        turntable=turntable,
+        progress=not json_out,
+    )
+    if json_out:
+        emit_json(summary)
+    else:
+        w, h = summary["size"]
+        typer.echo(f"wrote {summary['frames']} frame(s), {w}x{h}, to {summary['out']}")
+
+
+@app.command()
+def extract(
+    frame: str = typer.Argument(..., help="the drawn frame (PNG, JPEG, WebP; RGB, RGBA or grey)"),
+    seed: str | None = typer.Option(None, "--seed", help="X,Y: a pixel inside the lock"),
+    color: str | None = typer.Option(
+        None, "--color", help="#rrggbb or R,G,B: the lock's fill colour, instead of --seed"
+    ),
+    mask: str | None = typer.Option(
+        None, "--mask", help="a mask you painted (lock white), instead of --seed"
+    ),
+    root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
+    out: str | None = typer.Option(None, "--out", help="write the mask here (8-bit PNG, 0/255)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
+    from fit.extract import extract_lock, load_frame, read_mask, save_mask
+
+    chosen = [v for v in (seed, color, mask) if v is not None]
+    if len(chosen) != 1:
+        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
+    image = load_frame(frame)
+    root_xy = parse_xy(root, "--root") if root is not None else None
+    if seed is not None:
+        target = extract_lock(image, seed=parse_xy(seed, "--seed"), root=root_xy)
+    elif color is not None:
+        target = extract_lock(image, color=color, root=root_xy)
+    else:
+        target = extract_lock(image, mask=read_mask(mask), root=root_xy)
+    if out is not None:
+        save_mask(out, target.mask)
+    if json_out:
+        emit_json(target.as_json())
+    else:
+        h, w = target.image_size
+        typer.echo(
+            f"{frame}: lock of {target.area} px in {w}x{h}, root "
+            f"({target.root[0]:.1f}, {target.root[1]:.1f}), {len(target.tips)} tip(s), "
+            f"{target.children} child(ren)" + (f"; mask written to {out}" if out else "")
+        )
+
+
+@app.command()
 def bench(
     section: str = typer.Argument("all", help="model, raster, fit, preview or all"),
     json_file: str | None = typer.Option(None, "--json", help="also write the figures here"),
@@ -85,7 +229,8 @@ def bench(
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning input errors into one line and exit code 2."""
     try:
-        app(args=argv, standalone_mode=False)
+        args = sys.argv[1:] if argv is None else list(argv)
+        app(args=spread_variadic_options(args), standalone_mode=False)
     except (HairfitError, ValueError) as error:
         typer.echo(f"hairfit: error: {error}", err=True)
         return 2

@@ -37,6 +37,8 @@ import cv2
 import numpy as np
 from skimage.morphology import disk
 
+from fit._io import HairfitError
+
 BOUNDARY_TOLERANCE_PX = 2.0
 """The boundary F-score's matching radius, in pixels (`hairfit score` reports F at 2 px)."""
 
@@ -214,3 +216,88 @@ def mean_scores(scores: list[FrameScore]) -> dict[str, float]:
         raise ValueError('Parameter "scores" must hold at least one frame\'s scores')
     fields = scores[0].as_dict().keys()
     return {k: float(np.mean([s.as_dict()[k] for s in scores])) for k in fields}
+
+
+# -- keyframe files against drawn frames (`hairfit score`) ------------------------------------
+
+
+def load_mask(path) -> np.ndarray:
+    """A mask image (8-bit, lock ≥ 128, as `hairfit extract` writes it) as `(H, W)` bool."""
+    from fit.extract import load_frame
+
+    rgb = load_frame(path).rgb
+    return rgb.astype(np.uint16).sum(axis=-1) >= 3 * 128
+
+
+def score_keyframe_file(
+    keyframes_path,
+    frames: list[str],
+    masks: list[str] | None = None,
+    seed: tuple[float, float] | None = None,
+    renderer=None,
+) -> dict:
+    """Score each keyframe's hard silhouette against its drawn frame's mask.
+
+    Args:
+        keyframes_path: the keyframe file; its keyframes (sorted by frame number, over all
+            bundles) pair with `frames` in order.
+        frames: the drawn frames, one per keyframe.
+        masks: the reference masks, one per frame; or None to extract them with `seed`.
+        seed: `(x, y)` pixel inside the lock in every frame (`fit.extract.extract_lock`).
+        renderer: a `fit._toon.ToonRenderer` to reuse (default: a new one).
+
+    Returns:
+        `{"frames": [{"frame", "keyframe", <FrameScore fields>}, ...], "mean": {...}}`.
+    """
+    from fit.formats import load_keyframes
+    from fit.preview import silhouettes
+
+    if (masks is None) == (seed is None):
+        raise HairfitError("score needs the reference masks: give --masks MASK... or --seed X,Y")
+    keyframes = load_keyframes(keyframes_path)
+    keys = keyframes.frames
+    if not frames:
+        raise HairfitError("score needs the drawn frames: --frames FRAME... (one per keyframe)")
+    if len(frames) != len(keys):
+        raise HairfitError(
+            f"{keyframes_path}: {len(keys)} keyframes but {len(frames)} drawn frames given "
+            "with --frames (one per keyframe, in order)"
+        )
+    if masks is not None and len(masks) != len(frames):
+        raise HairfitError(f"{len(frames)} frames but {len(masks)} masks; give one mask per frame")
+    w, h = keyframes.camera.image_size
+    references = []
+    for k, frame_path in enumerate(frames):
+        if masks is not None:
+            from fit.extract import load_frame
+
+            frame_size = load_frame(frame_path).rgb.shape[:2]
+            ref = load_mask(masks[k])
+            if ref.shape != frame_size:
+                raise HairfitError(
+                    f"{masks[k]}: the mask is {ref.shape[1]}x{ref.shape[0]} pixels but its "
+                    f"frame {frame_path} is {frame_size[1]}x{frame_size[0]}"
+                )
+            source = masks[k]
+        else:
+            from fit.extract import extract_lock, load_frame
+
+            ref = extract_lock(load_frame(frame_path), seed=seed).mask
+            source = frame_path
+        if ref.shape != (h, w):
+            raise HairfitError(
+                f"{source}: {ref.shape[1]}x{ref.shape[0]} pixels, but the keyframe file's "
+                f"camera renders {w}x{h}"
+            )
+        references.append(ref)
+    if renderer is None:
+        from fit._toon import ToonRenderer
+
+        renderer = ToonRenderer(msaa=1)
+    predicted = silhouettes(keyframes, renderer)
+    scores = [score_masks(p, r) for p, r in zip(predicted, references, strict=True)]
+    rows = [
+        {"frame": str(path), "keyframe": float(key), **s.as_dict()}
+        for path, key, s in zip(frames, keys, scores, strict=True)
+    ]
+    return {"frames": rows, "mean": mean_scores(scores)}
