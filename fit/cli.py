@@ -152,11 +152,20 @@ def preview(
     turntable: bool = typer.Option(
         False, "--turntable", help="orbit the camera once about the vertical axis"
     ),
+    outline: float = typer.Option(2.0, "--outline", help="outline width in pixels (0: none)"),
+    background: str = typer.Option(
+        "white", "--background", help="white, black, #rrggbb or transparent (PNG frames)"
+    ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Render the keyframes: a toon animation, each keyframe's silhouette, or overlays on the drawn frames."""
+    from fit._toon import ToonStyle
+    from fit.preview import parse_background
     from fit.preview import preview as run_preview
 
+    if not outline >= 0:
+        raise HairfitError(f"--outline must be ≥ 0 pixels, got {outline}")
+    style = ToonStyle(outline_px=outline, background=parse_background(background))
     summary = run_preview(
         keyframes,
         frames=list(frames) if frames else None,
@@ -165,6 +174,7 @@ def preview(
         size=size,
         mode=mode,
         turntable=turntable,
+        style=style,
         progress=not json_out,
     )
     if json_out:

@@ -31,6 +31,17 @@ CONTOUR_COLOUR = (230, 0, 120)
 """RGB of the fit's contour drawn over a drawing in overlay sheets."""
 
 
+def parse_background(text: str) -> tuple[float, float, float, float]:
+    """`--background`: `transparent`, `white`, `black` or `#rrggbb` → RGBA in `[0, 1]`."""
+    named = {"transparent": "#00000000", "white": "#ffffff", "black": "#000000"}
+    value = named.get(text.strip().lower(), text.strip())
+    digits = value[1:] if value.startswith("#") else ""
+    if len(digits) not in (6, 8) or any(c not in "0123456789abcdefABCDEF" for c in digits):
+        raise HairfitError(f"--background takes transparent, white, black or #rrggbb, got {text!r}")
+    rgba = [int(digits[i : i + 2], 16) / 255.0 for i in range(0, len(digits), 2)]
+    return tuple(rgba + [1.0] * (4 - len(rgba)))
+
+
 def keyframe_meshes(keyframes, frame: float) -> list[Mesh]:
     """Every bundle of a `KeyframeFile` at (fractional) `frame`, as renderer meshes."""
     from fit.animation import meshes_at
@@ -310,7 +321,9 @@ def preview(
         rendered = render_animation(
             keyframes, fps=fps, size=size, turntable=turntable, renderer=renderer, progress=progress
         )
-        written = write_animation(rendered, out, fps or keyframes.fps, style.background)
+        # GIF and MP4 frames have no alpha: a transparent background becomes white there.
+        opaque = style.background[:3] if style.background[3] >= 1.0 else (1.0, 1.0, 1.0)
+        written = write_animation(rendered, out, fps or keyframes.fps, opaque)
         return {
             "mode": mode,
             "out": written.path,

@@ -342,3 +342,29 @@ def test_write_animation_counts_frames(tmp_path):
     written = write_animation(frames, tmp_path / "odd.mp4", fps=10)
     assert written.frames == 3 and _read_video(tmp_path / "odd.mp4").shape == (3, 12, 16, 3)
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left behind
+
+
+def test_background_option(tmp_path, capsys):
+    from fit.preview import parse_background
+
+    assert parse_background("transparent") == (0.0, 0.0, 0.0, 0.0)
+    assert parse_background("#ff0000") == (1.0, 0.0, 0.0, 1.0)
+    with pytest.raises(HairfitError, match="--background takes"):
+        parse_background("mauve")
+    path = _two_keyframes(tmp_path)
+    out = tmp_path / "png"
+    argv = [
+        "preview",
+        str(path),
+        "--out",
+        str(out),
+        "--background",
+        "transparent",
+        "--outline",
+        "1",
+    ]
+    assert main(argv) == 0
+    first = iio.imread(out / "frame_0000.png")
+    assert first.shape == (64, 64, 4) and first[0, 0, 3] == 0 and first[..., 3].max() == 255
+    assert main(["preview", str(path), "--outline", "-1"]) == 2
+    assert "--outline must be" in capsys.readouterr().err

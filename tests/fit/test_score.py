@@ -164,3 +164,45 @@ def test_mean_and_checks():
         score_masks(A, A[:10])
     with pytest.raises(ValueError, match="2D"):
         iou(A[None], A[None])
+
+
+def test_keyframe_file_against_masks_and_seed():
+    import cv2
+
+    from fit.score import load_mask, score_keyframe_file
+    from tests.helpers import REPO, THESIS
+
+    frame = REPO / "data" / "synthetic" / "lock_002.jpg"
+    mask_path = REPO / "data" / "synthetic" / "lock_002_mask.png"
+    keyframes = THESIS / "fig3_1c2_q3_ratio.json"
+    by_mask = score_keyframe_file(keyframes, [str(frame)], masks=[str(mask_path)])
+    assert set(by_mask) == {"frames", "mean"} and len(by_mask["frames"]) == 1
+    row = by_mask["frames"][0]
+    assert row["frame"] == str(frame) and row["keyframe"] == 0.0
+    assert 0.0 < row["iou"] < 1.0 and row["chamfer_px"] > 0
+    assert by_mask["mean"]["iou"] == row["iou"]
+    # With --seed the reference is extracted from the drawing: close to the drawn mask's score.
+    mask = load_mask(mask_path)
+    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    y, x = np.unravel_index(np.argmax(inside), mask.shape)
+    by_seed = score_keyframe_file(keyframes, [str(frame)], seed=(x + 0.5, y + 0.5))
+    assert by_seed["frames"][0]["iou"] == pytest.approx(row["iou"], abs=0.05)
+
+
+def test_keyframe_file_refusals(tmp_path):
+    from fit import HairfitError
+    from fit.score import score_keyframe_file
+    from tests.helpers import REPO, THESIS
+
+    keyframes = THESIS / "fig3_1a_base.json"
+    frame = str(REPO / "data" / "synthetic" / "lock_000.png")
+    with pytest.raises(HairfitError, match="--masks MASK... or --seed"):
+        score_keyframe_file(keyframes, [frame])
+    with pytest.raises(HairfitError, match="1 keyframes but 2 drawn frames"):
+        score_keyframe_file(keyframes, [frame, frame], masks=[frame, frame])
+    import imageio.v3 as iio
+
+    small = tmp_path / "small.png"
+    iio.imwrite(small, np.zeros((100, 120), np.uint8))
+    with pytest.raises(HairfitError, match="120x100 pixels"):
+        score_keyframe_file(keyframes, [str(small)], masks=[str(small)])
