@@ -586,20 +586,24 @@ def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
         man = json.loads((folder / "manifest.json").read_text())
         for f in man["frames"]:
             entries.append((folder, f))
+    real = json.loads((HERE / "real" / "manifest.json").read_text())
+    for f in real["frames"]:
+        entries.append((HERE / "real", {**f, "k": "?"}))
     rows = math.ceil(len(entries) / columns)
     sheet = np.full((rows * cell, columns * cell, 3), 40, np.uint8)
     for n, (folder, f) in enumerate(entries):
         frame = load_frame(folder / f["file"])
         gt = np.asarray(Image.open(folder / f["mask"])) > 127
         try:
-            target = extract_lock(frame, seed=tuple(f["seed_xy"]))
+            root = tuple(f["root_xy"]) if "root_xy" in f else None
+            target = extract_lock(frame, seed=tuple(f["seed_xy"]), root=root)
         except HairfitError:
             pic = frame.rgb.copy()
             cv2.line(pic, (0, 0), (SIZE, SIZE), (255, 0, 0), 3)
             label = f"{f['file'][:9]} FAILED"
         else:
             iou = mask_iou(target.mask, gt)
-            pic = draw_target(frame.rgb, target, truth=f)
+            pic = draw_target(frame.rgb, target, truth=f if "root" in f else None)
             label = f"{f['file'][:9]} {iou:.3f} k{f['k']}/{target.children}"
         pic = cv2.resize(pic, (cell, cell), interpolation=cv2.INTER_AREA)
         cv2.putText(pic, label, (3, cell - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (0, 0, 0), 2)

@@ -318,17 +318,18 @@ def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.nd
     outside = ndi.distance_transform_edt(~lock)
     near = outside <= 2.0 * s
     out = lock.copy()
-    max_len = 30.0 * s
+    max_len = 60.0 * s
     h, w = lock.shape
     for r0, c0 in ends:
         if near[r0, c0]:
             continue
         path = _trace(ink_skel, nb, (int(r0), int(c0)))
-        j = path[-1]
-        if nb[j] < 3 or not near[j] or _path_length(path) > max_len:
-            continue
         d = np.array([outside[p] for p in path])
-        if d.max() < 3.0 * s or np.median(d) < 1.5 * s:
+        inside = np.nonzero(d <= 0.5)[0]
+        if len(inside) == 0:
+            continue  # a line that never reaches the lock
+        path = path[: inside[0]]  # the tail beyond the lock, from its free end
+        if len(path) < 2 or d[: inside[0]].max() < 3.0 * s or _path_length(path) > max_len:
             continue
         rr = np.array([p[0] for p in path])
         cc = np.array([p[1] for p in path])
@@ -668,12 +669,20 @@ def target_from_mask(
     dist_out = ndi.distance_transform_edt(~mask)
     distance = np.where(mask, -(dist_in - 0.5), dist_out - 0.5).astype(np.float32)
 
-    # Skeleton of a lightly smoothed mask: fewer spurs from pixel steps.
+    # Skeleton of a lightly smoothed mask (fewer spurs from pixel steps), with the thin
+    # parts that smoothing would erase (tips a pixel or two wide) put back.
     smooth = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 1.0) >= 0.5
-    smooth &= mask
-    if smooth.sum() < 4:
-        smooth = mask
-    skel = _prune(skeletonize(smooth), dist_in)
+    thin = mask & ~cv2.morphologyEx(
+        mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)
+    ).astype(bool)
+    smooth = (smooth & mask) | thin
+    skel = skeletonize(smooth)
+    n_s, slab = cv2.connectedComponents(skel.astype(np.uint8), connectivity=8)
+    if n_s > 2:
+        sizes = np.bincount(slab.ravel())
+        sizes[0] = 0
+        skel = slab == int(np.argmax(sizes))
+    skel = _prune(skel, dist_in)
 
     nb = _neighbour_count(skel) * skel
     ends = [(int(r), int(c)) for r, c in zip(*np.nonzero(skel & (nb == 1)), strict=True)]
@@ -728,6 +737,24 @@ def target_from_mask(
         children=int(children),
         image_size=(h, w),
     )
+
+
+def save_mask(path: str | os.PathLike, mask: np.ndarray) -> Path:
+    """Write a ``(H, W)`` bool mask as an 8-bit PNG (0 / 255), atomically."""
+    import io
+
+    from fit._io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(mask, bool).astype(np.uint8) * 255).save(buf, format="PNG")
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def read_mask(path: str | os.PathLike) -> np.ndarray:
+    """A painted mask image (any format `load_frame` reads; lock light, >= 128) as bool."""
+    frame = load_frame(path)
+    grey = frame.rgb.astype(np.uint16).sum(axis=-1) >= 3 * 128
+    return grey & ~frame.background
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
