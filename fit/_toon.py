@@ -344,15 +344,19 @@ class ToonRenderer:
             raise ValueError(f"mesh {index}: vertices must be (V, 3), got {vertices.shape}")
         if faces.ndim != 2 or faces.shape[1] != 3:
             raise ValueError(f"mesh {index}: faces must be (F, 3), got {faces.shape}")
+        slot = self._slots[index] if index < len(self._slots) else None
+        same_faces = slot is not None and (slot.faces is faces or np.array_equal(slot.faces, faces))
+        checked = same_faces and slot.n_vertices == len(vertices)
+        if not checked and faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            raise ValueError(f"mesh {index}: faces index vertices outside 0..{len(vertices) - 1}")
         normals = mesh.normals
         if normals is None:
             normals = area_weighted_normals(vertices, faces)
         normals = np.ascontiguousarray(normals, dtype=np.float32)
-        slot = self._slots[index] if index < len(self._slots) else None
         if slot is not None and slot.n_vertices == len(vertices):
             slot.positions.write(vertices)
             slot.normals.write(normals)
-            if slot.faces is not faces and not np.array_equal(slot.faces, faces):
+            if not same_faces:
                 slot.indices.orphan(faces.size * 4)
                 slot.indices.write(np.ascontiguousarray(faces, dtype=np.int32))
                 slot.faces = faces
@@ -412,6 +416,8 @@ class ToonRenderer:
         d = np.concatenate(
             [camera.depths(np.asarray(m.vertices, dtype=np.float64)) for m in meshes]
         )
+        if not np.all(np.isfinite(d)):
+            raise ValueError("mesh vertices must be finite (got NaN or infinity)")
         lo, hi = float(d.min()), float(d.max())
         span = max(hi - lo, 1e-6 * max(abs(lo), abs(hi), 1.0))
         if camera.type == "perspective":

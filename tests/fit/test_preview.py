@@ -87,6 +87,28 @@ def test_square_coverage_is_exact(renderer):
     np.testing.assert_array_equal(mask, expected)
 
 
+def test_buffers_follow_the_meshes(renderer):
+    camera = _ortho()
+    a = Mesh(*_quad(0.23, 1.06, 1.18, 1.63))
+    b = Mesh(*_quad(1.5, 2.0, 0.5, 1.0))
+    # Two meshes: the union; then one mesh of another size in the same slot; then back.
+    both = renderer.silhouette([a, b], camera)
+    tri = Mesh(np.array([[0.5, 0.5, 0], [2.5, 0.5, 0], [0.5, 1.8, 0]], np.float32), [[0, 1, 2]])
+    alone = renderer.silhouette([tri], camera)
+    again = renderer.silhouette([a], camera)
+    fresh = ToonRenderer(msaa=1)
+    try:
+        for meshes, mask in (([a, b], both), ([tri], alone), ([a], again)):
+            np.testing.assert_array_equal(mask, fresh.silhouette(meshes, camera))
+    finally:
+        fresh.release()
+    assert both.sum() == again.sum() + 5 * 5  # b: x pixels 15..19, y pixels 10..14
+    with pytest.raises(ValueError, match="outside 0..2"):
+        renderer.silhouette([Mesh(tri.vertices, [[0, 1, 3]])], camera)
+    with pytest.raises(ValueError, match="finite"):
+        renderer.silhouette([Mesh(np.full((3, 3), np.nan, np.float32), [[0, 1, 2]])], camera)
+
+
 @pytest.mark.parametrize("kind", ["orthographic", "perspective"])
 def test_coverage_matches_naive_reference(renderer, kind):
     rng = np.random.default_rng(3)
