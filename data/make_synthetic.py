@@ -614,10 +614,44 @@ def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
     return out_path
 
 
+def report() -> None:
+    """Print the accuracy figures of `fit.extract` over the shipped frames (issue 4)."""
+    from fit.extract import extract_lock, load_frame, mask_iou, read_mask
+
+    sets = ["synthetic", "sequences/swing_a", "sequences/swing_b", "real"]
+    for name in sets:
+        man = json.loads((HERE / name / "manifest.json").read_text())
+        ious, exact, roots = [], [], []
+        for f in man["frames"]:
+            root = tuple(f["root_xy"]) if "root_xy" in f else None
+            t = extract_lock(
+                load_frame(HERE / name / f["file"]), seed=tuple(f["seed_xy"]), root=root
+            )
+            ious.append(mask_iou(t.mask, read_mask(HERE / name / f["mask"])))
+            if "k" in f:
+                exact.append(t.children == f["k"])
+                roots.append(float(np.linalg.norm(t.root - np.array(f["root"]))))
+            print(
+                f"  {name}/{f['file']:34s} IoU {ious[-1]:.4f}"
+                + (f"  k {f['k']}/{t.children}  root {roots[-1]:.1f} px" if "k" in f else "")
+            )
+        line = f"{name}: IoU min {min(ious):.4f} median {np.median(ious):.4f}"
+        if exact:
+            line += (
+                f"; children exact {np.mean(exact):.1%}; root error max {max(roots):.1f} px,"
+                f" within 5 px on {np.mean(np.array(roots) <= 5):.1%}"
+            )
+        print(line)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sheet", action="store_true", help="also draw data/contact_sheet.png")
+    parser.add_argument("--report", action="store_true", help="only print the accuracy figures")
     args = parser.parse_args()
+    if args.report:
+        report()
+        return
     make_set(HERE / "synthetic")
     make_sequence(
         HERE / "sequences" / "swing_a", seed=7, k=3, hair="brown", style="clean", bg=(255, 255, 255)
