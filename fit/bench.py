@@ -18,7 +18,9 @@ def median_seconds(fn: Callable[[], object], repeats: int = 50, min_seconds: flo
     """Median wall time of `fn()` (which must block until its result is ready)."""
     times = []
     start = time.perf_counter()
-    while len(times) < repeats or (time.perf_counter() - start < min_seconds and len(times) < 10000):
+    while len(times) < repeats or (
+        time.perf_counter() - start < min_seconds and len(times) < 10000
+    ):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -37,7 +39,12 @@ def _sections() -> dict[str, Callable[[], dict]]:
 
         return bench_preview()
 
-    return {"model": model, "preview": preview}
+    def raster():
+        from fit._bench_raster import bench_raster
+
+        return bench_raster()
+
+    return {"model": model, "preview": preview, "raster": raster}
 
 
 def run_bench(section: str, json_file: str | None) -> dict:
@@ -45,7 +52,9 @@ def run_bench(section: str, json_file: str | None) -> dict:
     names = list(sections) if section == "all" else [section]
     unknown = [n for n in names if n not in sections]
     if unknown:
-        raise HairfitError(f"bench: unknown section {unknown[0]!r}; choose from {', '.join(sections)} or all")
+        raise HairfitError(
+            f"bench: unknown section {unknown[0]!r}; choose from {', '.join(sections)} or all"
+        )
     results = {}
     for name in names:
         results[name] = sections[name]()

@@ -49,8 +49,6 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from model._types import Faces, Image
 
-_TINY = 1e-20  # squared edge length below which an edge is treated as a point
-
 
 def _as_sigma(sigma) -> Float[Array, ""]:
     sigma = jnp.asarray(sigma)
@@ -221,7 +219,9 @@ def _geometry(tri, px, py):
         ax, ay = tri[:, e, 0, None], tri[:, e, 1, None]
         bx, by = tri[:, (e + 1) % 3, 0, None], tri[:, (e + 1) % 3, 1, None]
         ex, ey = bx - ax, by - ay
-        inv = 1.0 / jnp.maximum(ex * ex + ey * ey, _TINY)
+        ee = ex * ex + ey * ey
+        # A zero-length edge is a point (t = 0); `tiny` keeps 1/ee finite, so no 0·inf.
+        inv = jnp.where(ee > jnp.finfo(ee.dtype).tiny, 1.0 / ee, 0.0)
         apx, apy = px - ax, py - ay
         t = jnp.clip((apx * ex + apy * ey) * inv, 0.0, 1.0)
         qx, qy = apx - t * ex, apy - t * ey
