@@ -40,7 +40,9 @@ def parse_xy(text: str, option: str) -> tuple[float, float]:
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
-        raise HairfitError(f"{option} takes X,Y in pixels (for example 120,40), got {text!r}")
+        raise HairfitError(
+            f"{option} takes X,Y in pixels (for example 120,40), got {text!r}"
+        ) from None
     return x, y
 
 
@@ -73,8 +75,12 @@ def spread_variadic_options(argv: list[str]) -> list[str]:
 def export(
     keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
     out: str = typer.Option(..., "--out", help="FILE.glb, or a folder with --format obj"),
-    format: str = typer.Option("glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"),
-    fps: float | None = typer.Option(None, "--fps", help="bake rate for glb (default: the file's fps)"),
+    format: str = typer.Option(
+        "glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"
+    ),
+    fps: float | None = typer.Option(
+        None, "--fps", help="bake rate for glb (default: the file's fps)"
+    ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
@@ -223,6 +229,21 @@ def extract(
             f"({target.root[0]:.1f}, {target.root[1]:.1f}), {len(target.tips)} tip(s), "
             f"{target.children} child(ren)" + (f"; mask written to {out}" if out else "")
         )
+
+
+@app.command()
+def demo(
+    out: str = typer.Option("hairfit-demo", "--out", help="report folder"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Run the whole pipeline on the shipped samples and write a report folder (index.html)."""
+    from fit.demo import run_demo
+
+    report = run_demo(out)
+    if json_out:
+        emit_json(report.figures)
+    else:
+        typer.echo(f"report: {report.figures['index']}  (open it in a browser)")
 
 
 @app.command()

@@ -54,26 +54,47 @@ def _basis_of_degree(t, knots: tuple[float, ...], degree: int, xp=jnp):
     return xp.stack(cols, axis=-1)
 
 
+def _is_static(t) -> bool:
+    return isinstance(t, np.ndarray)
+
+
 def basis(t: Float[Array, " n"], control_points: int) -> Float[Array, "n c"]:
-    """Cubic basis functions `N_{k,3}(t)` of the clamped spline, one column per control point."""
+    """Cubic basis functions `N_{k,3}(t)` of the clamped spline, one column per control point.
+
+    A NumPy `t` gives a constant NumPy matrix (computed in float64 at trace time); a JAX
+    `t` is traced. Four control points take the Bernstein closed form (fewer kernels).
+    """
+    if _is_static(t):
+        return _basis_of_degree(np.clip(t, 0.0, 1.0), clamped_knots(control_points), DEGREE, xp=np)
     t = jnp.clip(jnp.asarray(t), 0.0, 1.0)
+    if control_points == 4:
+        s = 1.0 - t
+        return jnp.stack([s * s * s, 3.0 * t * s * s, 3.0 * t * t * s, t * t * t], axis=-1)
     return _basis_of_degree(t, clamped_knots(control_points), DEGREE)
 
 
 def basis_derivative(t: Float[Array, " n"], control_points: int) -> Float[Array, "n c"]:
     """`d N_{k,3} / dt` at `t`, one column per control point."""
-    t = jnp.clip(jnp.asarray(t), 0.0, 1.0)
+    if not _is_static(t):
+        t = jnp.clip(jnp.asarray(t), 0.0, 1.0)
+        if control_points == 4:
+            s = 1.0 - t
+            return 3.0 * jnp.stack(
+                [-s * s, s * s - 2.0 * t * s, 2.0 * t * s - t * t, t * t], axis=-1
+            )
+    xp = np if _is_static(t) else jnp
+    t = xp.clip(t, 0.0, 1.0)
     k = clamped_knots(control_points)
-    lower = _basis_of_degree(t, k, DEGREE - 1)  # (n, c + 1)
+    lower = _basis_of_degree(t, k, DEGREE - 1, xp=xp)  # (n, c + 1)
     cols = []
     for i in range(control_points):
-        term = jnp.zeros_like(t)
+        term = xp.zeros_like(t)
         if k[i + DEGREE] > k[i]:
             term = term + DEGREE / (k[i + DEGREE] - k[i]) * lower[:, i]
         if k[i + DEGREE + 1] > k[i + 1]:
             term = term - DEGREE / (k[i + DEGREE + 1] - k[i + 1]) * lower[:, i + 1]
         cols.append(term)
-    return jnp.stack(cols, axis=-1)
+    return xp.stack(cols, axis=-1)
 
 
 def evaluate(points: Float[Array, "c 3"], t: Float[Array, " n"]) -> Float[Array, "n 3"]:

@@ -14,6 +14,7 @@ checked by `fit.formats` at the file boundary.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -140,7 +141,7 @@ def _float_dtype(x) -> jnp.dtype:
     """Keep a float array's dtype (float64 stays float64); anything else gets JAX's default."""
     dtype = getattr(x, "dtype", None)
     if dtype is not None and jnp.issubdtype(dtype, jnp.floating):
-        return dtype
+        return jax.dtypes.canonicalize_dtype(dtype)  # float64 only where x64 is enabled
     return jnp.result_type(float)
 
 

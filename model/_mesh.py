@@ -52,8 +52,8 @@ def taper(t: Float[Array, " n"], peak, exponent) -> Float[Array, " n"]:
     return power.astype(t.dtype)
 
 
-def _smoothstep(x):
-    x = jnp.clip(x, 0.0, 1.0)
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -76,10 +76,20 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     ratios = pose.ratios
     polygon = _split.section_polygon(shape.a.astype(dtype), shape.b.astype(dtype), M)
 
-    # Parent tube over [0, u] (eq 2.15).
-    t_parent = u * jnp.linspace(0.0, 1.0, p + 1, dtype=dtype)
-    centres, e_x, _, e_z = guide_frames(pose.control_points, pose.sub_axes, t_parent)
-    w_parent = taper(t_parent, shape.peak, shape.exponent)
+    # Every parent parameter the mesh needs, evaluated in one pass: the parent's rings over
+    # [0, u] (eq 2.15), the child samples t_g (eq 2.14) and the child rings' t(n).
+    n = np.linspace(0.0, 1.0, r + 1)
+    t_parent = u * jnp.asarray(np.linspace(0.0, 1.0, p + 1), dtype)
+    t_samples = u + (1.0 - u) * jnp.asarray(np.linspace(0.0, 1.0, c), dtype)
+    t_child = u + (1.0 - u) * jnp.asarray(n, dtype)
+    t_all = jnp.concatenate([t_parent, t_samples, t_child, u[None]])
+    frames_all = guide_frames(pose.control_points, pose.sub_axes, t_all)
+    w_all = taper(t_all, shape.peak, shape.exponent)
+    pieces = np.cumsum([p + 1, c, r + 1])
+    centres, e_x, _, e_z = (f[: pieces[0]] for f in frames_all)
+    samples, sx, sy, sz = (f[pieces[0] : pieces[1]] for f in frames_all)
+    _, px, py, pz = (f[pieces[1] : pieces[2]] for f in frames_all)
+    w_parent, w_child, w_u = w_all[: pieces[0]], w_all[pieces[1] : pieces[2]], w_all[-1]
     parent = _place(centres, e_x, e_z, w_parent[:, None, None] * polygon[None])  # (p+1, M, 3)
     parent_vertices = parent.reshape(-1, 3)
     if topology.root_cap:
@@ -89,9 +99,6 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
 
     # The split at M(u): chord, child guides (eqs 2.6–2.14).
     chord = _split.Chord(shape.a.astype(dtype), shape.b.astype(dtype), ratios, pose.beta)
-    w_u = taper(u[None], shape.peak, shape.exponent)[0]
-    t_samples = u + (1.0 - u) * jnp.linspace(0.0, 1.0, c, dtype=dtype)
-    samples, sx, sy, sz = guide_frames(pose.control_points, pose.sub_axes, t_samples)
     guides = _split.child_guides(
         pose.control_points,
         samples,
@@ -102,13 +109,9 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     )
 
     # Children: slice at the root, blending to their own ellipse (eqs 2.16–2.17).
-    n = jnp.linspace(0.0, 1.0, r + 1, dtype=dtype)
-    t_child = u + n * (1.0 - u)
-    w_child = taper(t_child, shape.peak, shape.exponent)
-    _, px, py, pz = guide_frames(pose.control_points, pose.sub_axes, t_child)
     slices = _split.child_slices(polygon, chord)  # (q, M, 2)
     ellipses = _split.child_ellipses(chord, ratios, pose.beta, M)  # (q, M, 2)
-    blend = _smoothstep(n / BLEND_LENGTH)
+    blend = jnp.asarray(_smoothstep(n / BLEND_LENGTH), dtype)
 
     def one_child(guide, slice_local, ellipse_local):
         # The child's sub-axes are the parent's e_z at t_g; its own frame carries the ellipse,

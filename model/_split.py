@@ -30,6 +30,22 @@ def ellipse_radius(a, b, direction: Float[Array, " 2"]) -> Float[Array, ""]:
     return jax.lax.rsqrt((direction[0] / a) ** 2 + (direction[1] / b) ** 2)
 
 
+def polygon_exit(polygon: Float[Array, "M 2"], direction: Float[Array, " 2"]) -> Float[Array, ""]:
+    """Distance from the centre to the convex polygon's boundary along unit `direction`.
+
+    The ray leaves a convex polygon containing the origin through the nearest of the edge
+    lines it faces: `min_i (n_i·A_i) / (n_i·L)` over edges with outward normal `n_i`,
+    `n_i·L > 0` (the point `Q0` of eqs 2.7–2.11).
+    """
+    a = polygon
+    edge = jnp.roll(polygon, -1, axis=0) - a
+    normal = jnp.stack([edge[:, 1], -edge[:, 0]], axis=-1)  # outward for a CCW polygon
+    facing = normal[:, 0] * direction[0] + normal[:, 1] * direction[1]
+    ok = facing > 1e-9 * jnp.max(jnp.abs(facing))
+    reach = (normal[:, 0] * a[:, 0] + normal[:, 1] * a[:, 1]) / jnp.where(ok, facing, 1.0)
+    return jnp.min(jnp.where(ok, reach, jnp.inf))
+
+
 class Chord:
     """Half-chords and child placement on the untapered section (eqs 2.6–2.13, corrected).
 
@@ -70,25 +86,32 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     not vertices: the resampled rings miss slivers there, inside the outline.) Returned
     relative to each child's centre, untapered, in local `(x, z)`.
     """
-    along = polygon @ chord.axis  # (M,)
-    inner = chord.cuts[1:-1]  # (q − 1,)
+    along = polygon[:, 0] * chord.axis[0] + polygon[:, 1] * chord.axis[1]  # (M,)
+    # Cuts and ray origins must lie inside the polygon. The ellipse's chord reaches past the
+    # polygon's between vertices, so a thin outer child's cut or centre may fall outside:
+    # clamp them just inside the polygon's own chord (this only acts for such children).
+    edge = 0.999 * polygon_exit(polygon, chord.axis)
+    inner = jnp.clip(chord.cuts[1:-1], -edge, edge)  # (q − 1,)
     # The outer children own everything beyond the first and last interior cuts: the
     # polygon reaches past ±h∥ along L when L is not one of the ellipse's axes.
     inf = jnp.full((1,), jnp.inf, polygon.dtype)
     upper = jnp.concatenate([inf, inner])[:, None]  # (q, 1)
     lower = jnp.concatenate([inner, -inf])[:, None]
-    centre = chord.offsets[:, None]  # (q, 1), along L; across L⊥ it is 0
+    high = jnp.concatenate([edge[None], inner])  # the band's extent on the chord
+    low = jnp.concatenate([inner, -edge[None]])
+    margin = 0.01 * (high - low)
+    centre = jnp.clip(chord.offsets, low + margin, high - margin)[:, None]  # ray origins, along L
     reach = along[None, :] - centre  # (q, M)
     beyond_upper = along[None, :] > upper
     beyond_lower = along[None, :] < lower
-    safe_reach = jnp.where(beyond_upper | beyond_lower, reach, 1.0)
-    fraction = jnp.where(
-        beyond_upper,
-        (upper - centre) / safe_reach,
-        jnp.where(beyond_lower, (lower - centre) / safe_reach, 1.0),
-    )
-    centre_point = chord.offsets[:, None, None] * chord.axis  # (q, 1, 2)
-    return fraction[..., None] * (polygon[None] - centre_point)
+    beyond = beyond_upper | beyond_lower
+    # Double `where` keeps the outer sides' infinite cuts out of the gradient.
+    safe_reach = jnp.where(beyond, reach, 1.0)
+    cut = jnp.where(beyond_upper, upper, jnp.where(beyond_lower, lower, centre + 1.0))
+    fraction = jnp.where(beyond, (cut - centre) / safe_reach, 1.0)
+    origin = centre[..., None] * chord.axis  # (q, 1, 2)
+    child_centre = chord.offsets[:, None, None] * chord.axis
+    return origin - child_centre + fraction[..., None] * (polygon[None] - origin)
 
 
 def child_ellipses(
@@ -131,9 +154,16 @@ def child_guides(
     """
     e_x, e_y, e_z = frames
     split_dir = jnp.cos(beta) * e_x + jnp.sin(beta) * e_z  # (c, 3)
-    rotation = jnp.stack([e_x, e_y, e_z], axis=-1)  # (c, 3, 3): columns are the axes
-    edits = child_offsets.at[:, 0, :].set(0.0)
-    edits_world = jnp.einsum("gab,jgb->jga", rotation, edits)
+    keep = jnp.asarray(np.arange(control_points.shape[0]) > 0, samples.dtype)[None, :, None]
+    edits = child_offsets * keep  # (q, c, 3)
+    # R(t_g) D_{j,g}: the offset's local (x, y, z) along the frame's axes.
+    edits_world = edits[..., 0:1] * e_x + edits[..., 1:2] * e_y + edits[..., 2:3] * e_z
     through = samples[None] + offsets_world[:, None, None] * split_dir[None] + edits_world
-    solve = jnp.asarray(_bspline.interpolation_matrix(control_points.shape[0]), samples.dtype)
-    return jnp.einsum("kg,jgd->jkd", solve, through)
+    solve = _bspline.interpolation_matrix(control_points.shape[0])  # constant (c, c)
+    rows = []
+    for k in range(solve.shape[0]):  # written out: c is small and the weights are constants
+        terms = [
+            float(solve[k, g]) * through[:, g] for g in range(solve.shape[1]) if solve[k, g] != 0
+        ]
+        rows.append(sum(terms[1:], terms[0]))
+    return jnp.stack(rows, axis=1)
