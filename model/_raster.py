@@ -65,7 +65,8 @@ class SilhouetteSettings(eqx.Module):
     Attributes:
         sigma: `Float[Array, ""]`, the blur `σ` in pixels² (dynamic: a schedule from
             blurry to sharp does not recompile; see `sigma_schedule`).
-        tile: side of the square screen tiles in pixels; static.
+        tile: side of the square screen tiles in pixels; static. 8 measured fastest for
+            c-1 at 128² and 256² over σ = 0.25…16 px² (2–3× faster than 16 for σ ≤ 4).
         capacity: the number of (tile, triangle) pairs that fit, over the whole image;
             static. `soft_silhouette_auto` or `pairs_needed` size it.
         cutoff: `D` below which a triangle is skipped at a pixel (and so the radius around
@@ -73,7 +74,7 @@ class SilhouetteSettings(eqx.Module):
     """
 
     sigma: Float[Array, ""] = eqx.field(converter=_as_sigma)
-    tile: int = eqx.field(static=True, default=16)
+    tile: int = eqx.field(static=True, default=8)
     capacity: int = eqx.field(static=True, default=8192)
     cutoff: float = eqx.field(static=True, default=1e-4)
 

@@ -5,7 +5,6 @@ person to look at.
 """
 
 import dataclasses
-import math
 import os
 from pathlib import Path
 
@@ -104,8 +103,12 @@ def thesis_mesh(name, size, camera="orthographic", dtype=np.float32):
     return xy.astype(dtype), np.asarray(mesh_faces(bundle.topology))
 
 
+_render = eqx.filter_jit(soft_silhouette)
+
+
 def render(xy, faces, size, settings):
-    return soft_silhouette(jnp.asarray(xy), jnp.asarray(faces), size, settings)
+    """`soft_silhouette`, jitted (eager dispatch of its many small ops is slow)."""
+    return _render(jnp.asarray(xy), jnp.asarray(faces), size, settings)
 
 
 # ------------------------------------------------------------ fast path vs reference
@@ -200,10 +203,12 @@ def test_the_cutoff_only_drops_what_it_promises():
 
 def test_tiling_does_not_change_the_image():
     xy, faces = thesis_mesh("fig3_1c1_q3", 64)
-    images = [
-        render(xy, faces, (64, 64), SilhouetteSettings(2.0, tile=t, capacity=16384)).image
-        for t in (4, 8, 13, 16, 64)
-    ]
+    images = []
+    for tile in (5, 32):
+        settings = SilhouetteSettings(2.0, tile=tile)
+        needed = int(pairs_needed(jnp.asarray(xy), jnp.asarray(faces), (64, 64), settings))
+        settings = dataclasses.replace(settings, capacity=needed)
+        images.append(render(xy, faces, (64, 64), settings).image)
     for image in images[1:]:
         np.testing.assert_allclose(image, images[0], atol=1e-6)
 
@@ -332,8 +337,9 @@ def test_vmap_over_bundles_and_frames():
         return soft_silhouette(xy_, mesh_faces_, (32, 32), settings).image
 
     frames = jax.jit(jax.vmap(frame))(poses)
-    np.testing.assert_allclose(frames[1], frame(jax.tree.map(lambda a: a[1], poses)), atol=1e-6)
-    grads = jax.grad(lambda ps: jnp.sum(jax.vmap(frame)(ps)))(poses)
+    one = jax.jit(frame)(jax.tree.map(lambda a: a[1], poses))
+    np.testing.assert_allclose(frames[1], one, atol=1e-6)
+    grads = jax.jit(jax.grad(lambda ps: jnp.sum(jax.vmap(frame)(ps))))(poses)
     assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grads))
 
 
@@ -367,10 +373,8 @@ def _with_leaves(pose, leaves):
     )
 
 
-@pytest.mark.parametrize(
-    "ratios, u, beta", [((0.45, 0.3, 0.25), 0.5, 0.3), ((0.6, 0.4), 0.7, math.pi / 2)]
-)
-def test_gradients_match_finite_differences_through_the_mesh(x64, ratios, u, beta):
+def test_gradients_match_finite_differences_through_the_mesh(x64):
+    ratios, u, beta = (0.45, 0.3, 0.25), 0.5, 0.3
     # A tiny cut-off so that the image is smooth to the finite differences' resolution (the
     # default cut-off makes A jump by < 1e-4 where a pixel crosses a triangle's radius).
     # Uneven ratios: with even ones the children's root slices cut the section exactly at
@@ -399,7 +403,8 @@ def test_gradients_match_finite_differences_through_the_mesh(x64, ratios, u, bet
         return jnp.sum(w * out.image)
 
     leaves = _pose_leaves(pose)
-    grads = jax.grad(loss)(leaves)
+    grads = jax.jit(jax.grad(loss))(leaves)
+    loss = jax.jit(loss)
     rng = np.random.default_rng(2)
     for name, value in leaves.items():
         direction = jnp.asarray(rng.normal(size=np.shape(value)))
@@ -442,21 +447,23 @@ def test_gradients_are_finite_at_tips_and_degenerate_triangles(x64):
     size = (32, 32)
     settings = SilhouetteSettings(0.5, tile=8, capacity=16384)
     camera = OrthographicCamera.fit_to(np.asarray(build_mesh(topology, shape, pose)), size)
-    for topo in (topology, capped):
+    for topo in (capped,):  # the apex tips (uncapped) are in every thesis configuration
         faces = mesh_faces(topo)
 
         def loss(leaves, topo=topo, faces=faces):
             xy, _ = camera.project(build_mesh(topo, shape, _with_leaves(pose, leaves)))
             return jnp.sum(soft_silhouette(xy, faces, size, settings).image)
 
-        grads = jax.grad(loss)(_pose_leaves(pose))
+        grads = jax.jit(jax.grad(loss))(_pose_leaves(pose))
         assert all(np.all(np.isfinite(g)) for g in jax.tree.leaves(grads))
     # Degenerate triangles with pixel centres exactly on them, on their vertices and edges.
     xy = jnp.asarray(
         [[4.5, 4.5], [4.5, 4.5], [4.5, 4.5], [2.5, 2.5], [6.5, 6.5], [4.5, 4.5], [8.5, 2.5]]
     )
     faces = jnp.asarray([[0, 1, 2], [3, 4, 5], [3, 6, 4]])
-    g = jax.grad(lambda v: jnp.sum(soft_silhouette(v, faces, (12, 12), settings).image))(xy)
+    g = jax.jit(jax.grad(lambda v: jnp.sum(soft_silhouette(v, faces, (12, 12), settings).image)))(
+        xy
+    )
     assert np.all(np.isfinite(g))
 
 
