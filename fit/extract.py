@@ -20,12 +20,20 @@ How a lock is found (`extract_lock`)
 3. *Watershed* of the blurred ink from those markers: every pixel, ink included, goes to
    the core it reaches through the least ink, so the region boundaries settle on the
    centre of each stroke and thin tips (erased by the erosion) come back to their lock.
+   Ink-free pockets that the erosion erased whole (a sliver of background or of a
+   neighbour shut in between two outlines) get markers of their own, so they are not given
+   to whichever lock floods them over the lower line.
 4. *Merge*: a lock cut into several cores by a narrow neck (not by a line) is joined again:
-   neighbouring regions whose shared border is mostly ink-free are the same region.
-5. `target_from_mask` turns the lock's mask into the fitter's target: contour, signed
+   neighbouring regions whose shared border is mostly ink-free are the same region. A
+   pocket that touches the lock only through a pinch (a thin tip whose outline strokes
+   meet) joins it too; a sliver that shares a whole side with the lock does not.
+5. *Settle*: within 1.5 px of the boundary, a second watershed of the ink coverage (grey
+   value relative to each side's plateau) moves the boundary onto the stroke's centre
+   line, which the darkness alone misplaces towards dark hair.
+6. `target_from_mask` turns the lock's mask into the fitter's target: contour, signed
    distance, pruned skeleton, tips, branch points, root and child count.
 
-Steps 1-3 run on the frame upsampled twice (for frames up to 1024 px), so the boundary is
+Steps 1-5 run on the frame upsampled twice (for frames up to 1024 px), so the boundary is
 placed to half a pixel before the mask is averaged back to the frame's size.
 """
 
@@ -195,6 +203,7 @@ class _Regions:
     ink: np.ndarray  # (h, w) bool at the working scale
     scale: int
     background_label: int
+    pockets: frozenset[int] = frozenset()
 
 
 def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
@@ -225,6 +234,42 @@ def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
     return ink, strength
 
 
+# A pocket is at least this deep (px to the nearest ink) and this large (px²) to count.
+_POCKET_DEPTH_PX = 1.0
+_POCKET_AREA_PX2 = 6.0
+
+
+def _pocket_markers(
+    free: np.ndarray, markers: np.ndarray, n: int, scale: int
+) -> tuple[np.ndarray, frozenset[int]]:
+    """Markers for the ink-free pockets that the erosion erased whole: a sliver of background
+    or of a neighbour shut in between two outlines is a region of its own, not whichever
+    lock floods it over the lower line."""
+    m, comp = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
+    if m <= 1:
+        return markers, frozenset()
+    marked = np.zeros(m, bool)
+    marked[np.unique(comp[markers > 0])] = True
+    marked[0] = True
+    if marked.all():
+        return markers, frozenset()
+    dist = cv2.distanceTransform(free.astype(np.uint8), cv2.DIST_L2, 3)
+    depth = ndi.maximum(dist, comp, np.arange(m))
+    area = np.bincount(comp.ravel(), minlength=m)
+    keep = (
+        (~marked) & (depth >= _POCKET_DEPTH_PX * scale) & (area >= _POCKET_AREA_PX2 * scale * scale)
+    )
+    if not keep.any():
+        return markers, frozenset()
+    out = markers.copy()
+    ids = np.nonzero(keep)[0]
+    new = np.zeros(m, np.int32)
+    new[ids] = n + np.arange(len(ids))
+    sel = keep[comp]
+    out[sel] = new[comp[sel]]
+    return out, frozenset(int(v) for v in new[ids])
+
+
 def _regions(frame: Frame) -> _Regions:
     rgb = frame.rgb
     h, w = rgb.shape[:2]
@@ -245,6 +290,8 @@ def _regions(frame: Frame) -> _Regions:
     n, markers = cv2.connectedComponents(cores, connectivity=4)
     if n <= 1:
         markers = np.ones(ink.shape, np.int32)
+        n = 2
+    markers, pockets = _pocket_markers(free, markers, n, scale)
     # Unclipped: where a dark thin tip is itself taken for ink, its darker outline still
     # stands above it as a ridge and the tip floods from its lock.
     elevation = cv2.GaussianBlur(
@@ -254,7 +301,13 @@ def _regions(frame: Frame) -> _Regions:
     border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
     counts = np.bincount(border, minlength=labels.max() + 1)
     background_label = int(np.argmax(counts))
-    return _Regions(labels=labels, ink=ink, scale=scale, background_label=background_label)
+    return _Regions(
+        labels=labels,
+        ink=ink,
+        scale=scale,
+        background_label=background_label,
+        pockets=pockets - {background_label},
+    )
 
 
 def _region_adjacency(labels: np.ndarray, ink: np.ndarray, label: int):
@@ -301,6 +354,36 @@ def _grow_through_necks(regions: _Regions, label: int) -> np.ndarray:
     return labels == label
 
 
+# A pocket whose border with the lock is under this fraction of its whole border hangs
+# off the lock through a pinch (a tip); slivers measured 0.29-0.9, pinched tips 0.10-0.18.
+_TIP_POCKET_SHARE = 0.2
+
+
+def _claim_tip_pockets(lock: np.ndarray, regions: _Regions) -> np.ndarray:
+    """Give the lock the pockets that hang off it: a thin tip that its two outline strokes
+    pinch shut is a pocket whose border with the lock is only the pinch, while a sliver shut
+    in between the lock and something else shares a whole side with it."""
+    if not regions.pockets:
+        return lock
+    labels = regions.labels
+    h, w = labels.shape
+    ring = cv2.dilate(lock.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~lock
+    touching = set(np.unique(labels[ring]).tolist()) & regions.pockets
+    out = lock.copy()
+    for p in sorted(touching):
+        rr, cc = np.nonzero(labels == p)
+        r0, r1 = max(rr.min() - 2, 0), min(rr.max() + 3, h)
+        c0, c1 = max(cc.min() - 2, 0), min(cc.max() + 3, w)
+        sub = labels[r0:r1, c0:c1]
+        mine = sub == p
+        edge = cv2.dilate(mine.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mine
+        total = int(edge.sum())
+        shared = int((edge & lock[r0:r1, c0:c1]).sum())
+        if total and shared < _TIP_POCKET_SHARE * total:
+            out[r0:r1, c0:c1] |= mine
+    return out
+
+
 def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.ndarray:
     """Give the lock the thin tips that its outline strokes swallowed.
 
@@ -344,6 +427,49 @@ def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.nd
         grown = cv2.dilate(branch.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         out[r_lo:r_hi, c_lo:c_hi] |= grown
     return out
+
+
+# How far (frame px) the boundary may move to settle on its stroke's centre.
+_SETTLE_PX = 1.5
+
+
+def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
+    """Move the lock's boundary (within ``_SETTLE_PX``) onto the centre of its outline stroke.
+
+    The watershed of the ink strength puts the boundary on the stroke's darkest pixel, and
+    a stroke between white and dark hair is darkest on the hair side (the pixel it shares
+    with the hair is darker than the one it shares with the white). Ink coverage is
+    side-independent: a pixel's grey value is a linear blend of the ink and the plateau of
+    its side (anti-aliasing averages code values), so ``(plateau - grey) / (plateau - ink)``
+    peaks on the stroke's centre line, and a second watershed in a thin band about the
+    boundary settles on that ridge. The skeleton stays a marker so thin tips are kept.
+    """
+    s = regions.scale
+    r = _SETTLE_PX * s
+    grey = rgb.astype(np.float32).mean(axis=2)
+    if s > 1:
+        grey = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
+    d_in = cv2.distanceTransform(lock.astype(np.uint8), cv2.DIST_L2, 5)
+    d_out = cv2.distanceTransform((~lock).astype(np.uint8), cv2.DIST_L2, 5)
+    inner = lock & (d_in > r)
+    outer = ~lock & (d_out > r)
+    sig = 2.0 * s
+
+    def plateau(where):
+        num = cv2.GaussianBlur(np.where(where, grey, 0).astype(np.float32), (0, 0), sig)
+        den = cv2.GaussianBlur(where.astype(np.float32), (0, 0), sig)
+        return num / np.maximum(den, 1e-3)
+
+    side = np.where(lock, plateau(inner), plateau(outer))
+    size = int(2 * round(MAX_LINE_PX * s / 2) + 1)
+    low = cv2.erode(grey, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    # Below 12 grey levels of contrast there is no stroke to centre on (a gap).
+    cover = np.clip((side - grey) / np.maximum(side - low, 12.0), 0.0, 1.0)
+    markers = np.zeros(lock.shape, np.int32)
+    markers[inner] = 1
+    markers[outer] = 2
+    markers[skeletonize(lock)] = 1
+    return watershed(cover, markers, connectivity=1) == 1
 
 
 def _downscale_mask(mask: np.ndarray, scale: int, shape: tuple[int, int]) -> np.ndarray:
@@ -418,7 +544,9 @@ def extract_lock(
             "frame's border), not on a lock"
         )
     big = _grow_through_necks(regions, label)
+    big = _claim_tip_pockets(big, regions)
     big = _claim_tip_strokes(big, regions, label)
+    big = _settle_on_line_centre(big, regions, frame.rgb)
     lock = _downscale_mask(big, s, (h, w))
     lock &= ~frame.background
     if not lock.any():

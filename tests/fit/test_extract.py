@@ -352,15 +352,12 @@ def _shipped(folder: str):
 
 
 SYNTHETIC = _shipped("synthetic")
-# Frames the extractor does not yet take to IoU >= 0.95 (see the issue note): thin tips
-# under thick strokes, a child cut off under a crossing line (lock_008), navy doubled lines.
+# Frames the extractor does not yet take to IoU >= 0.95 (see the issue note): doubled lines
+# whose jittered second pass moves the stroke's centre (lock_010, navy, 0.942) and a thin
+# tip pinched shut at a gap in its outline, which the background floods (lock_016, 0.928).
 BELOW_BAR = {
-    "lock_002.jpg",
-    "lock_008.jpg",
     "lock_010.png",
-    "lock_015.png",
     "lock_016.png",
-    "lock_021.png",
 }
 
 
@@ -407,7 +404,9 @@ def test_synthetic_children(synthetic_results):
     assert np.mean(exact) >= 0.90
 
 
-@pytest.mark.xfail(strict=True, reason="lock_018: root 10.8 px off (a long bent lock)")
+@pytest.mark.xfail(
+    strict=True, reason="lock_022: root 6.6 px off (the skeleton bends into a corner of the end)"
+)
 def test_synthetic_root_within_5px(synthetic_results):
     errors = [
         np.linalg.norm(r[0].root - np.array(r[2]["root"])) for r in synthetic_results.values()
