@@ -30,20 +30,22 @@ def ellipse_radius(a, b, direction: Float[Array, " 2"]) -> Float[Array, ""]:
     return jax.lax.rsqrt((direction[0] / a) ** 2 + (direction[1] / b) ** 2)
 
 
-def polygon_exit(polygon: Float[Array, "M 2"], direction: Float[Array, " 2"]) -> Float[Array, ""]:
-    """Distance from the centre to the convex polygon's boundary along unit `direction`.
+def polygon_exit(a, b, sides: int, direction: Float[Array, " 2"]) -> Float[Array, ""]:
+    """Distance from the centre to the section polygon's boundary along unit `direction`.
 
-    The ray leaves a convex polygon containing the origin through the nearest of the edge
-    lines it faces: `min_i (n_i·A_i) / (n_i·L)` over edges with outward normal `n_i`,
-    `n_i·L > 0` (the point `Q0` of eqs 2.7–2.11).
+    The polygon is `P_i = (a cos θ_i, b sin θ_i)`: the ray crosses the edge `P_k P_{k+1}`
+    whose parametric angles bracket the ray's own parametric angle
+    `atan2(d_z / b, d_x / a)` (the affine image of a regular polygon keeps the order), and
+    meets it at `Q0` of eqs 2.9–2.11. Written without reductions, so it fuses into one kernel.
     """
-    a = polygon
-    edge = jnp.roll(polygon, -1, axis=0) - a
-    normal = jnp.stack([edge[:, 1], -edge[:, 0]], axis=-1)  # outward for a CCW polygon
-    facing = normal[:, 0] * direction[0] + normal[:, 1] * direction[1]
-    ok = facing > 1e-9 * jnp.max(jnp.abs(facing))
-    reach = (normal[:, 0] * a[:, 0] + normal[:, 1] * a[:, 1]) / jnp.where(ok, facing, 1.0)
-    return jnp.min(jnp.where(ok, reach, jnp.inf))
+    step = 2.0 * np.pi / sides
+    theta = jnp.arctan2(direction[1] / b, direction[0] / a)
+    k = jnp.floor(theta / step)
+    t0, t1 = k * step, (k + 1.0) * step
+    ax, az = a * jnp.cos(t0), b * jnp.sin(t0)
+    bx, bz = a * jnp.cos(t1), b * jnp.sin(t1)
+    # The ray s·d meets the line A + λ(B − A) at s = (A × B) / (d × (B − A)).
+    return (ax * bz - az * bx) / (direction[0] * (bz - az) - direction[1] * (bx - ax))
 
 
 class Chord:
@@ -64,11 +66,16 @@ class Chord:
     """
 
     def __init__(self, a, b, ratios: Float[Array, " q"], beta):
+        self.a, self.b = a, b
         self.axis = jnp.stack([jnp.cos(beta), jnp.sin(beta)])
         self.normal = jnp.stack([-jnp.sin(beta), jnp.cos(beta)])
         self.half = ellipse_radius(a, b, self.axis)
         self.half_normal = ellipse_radius(a, b, self.normal)
-        before = jnp.concatenate([jnp.zeros((1,), ratios.dtype), jnp.cumsum(ratios)])
+        # Prefix sums written out (q is small): a cumsum is a kernel of its own on CPU.
+        partial = [jnp.zeros((), ratios.dtype)]
+        for j in range(ratios.shape[0]):
+            partial.append(partial[-1] + ratios[j])
+        before = jnp.stack(partial)
         self.cuts = self.half * (1.0 - 2.0 * before)
         centre_fraction = before[:-1] + 0.5 * ratios
         self.offsets = self.half * (1.0 - 2.0 * centre_fraction)
@@ -90,7 +97,7 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     # Cuts and ray origins must lie inside the polygon. The ellipse's chord reaches past the
     # polygon's between vertices, so a thin outer child's cut or centre may fall outside:
     # clamp them just inside the polygon's own chord (this only acts for such children).
-    edge = 0.999 * polygon_exit(polygon, chord.axis)
+    edge = 0.999 * polygon_exit(chord.a, chord.b, polygon.shape[0], chord.axis)
     inner = jnp.clip(chord.cuts[1:-1], -edge, edge)  # (q − 1,)
     # The outer children own everything beyond the first and last interior cuts: the
     # polygon reaches past ±h∥ along L when L is not one of the ellipse's axes.
