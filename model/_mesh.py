@@ -57,11 +57,6 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def _place(centres, e_x, e_z, local):
-    """World points `centre + x e_x + z e_z` for local `(x, z)` offsets: (n, M, 2) → (n, M, 3)."""
-    return centres[:, None] + local[..., :1] * e_x[:, None] + local[..., 1:] * e_z[:, None]
-
-
 def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 3"]:
     """The bundle's vertices, a differentiable function of `shape` and `pose`.
 
@@ -69,7 +64,7 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     Works in the dtype of `pose.control_points` (float32 by default, float64 too).
     """
     check_pose(topology, pose)
-    M, p, r = topology.sides, topology.rings, topology.child_rings
+    M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
     c = topology.control_points
     dtype = pose.control_points.dtype
     u = pose.u
@@ -90,7 +85,11 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     samples, sx, sy, sz = (f[pieces[0] : pieces[1]] for f in frames_all)
     _, px, py, pz = (f[pieces[1] : pieces[2]] for f in frames_all)
     w_parent, w_child, w_u = w_all[: pieces[0]], w_all[pieces[1] : pieces[2]], w_all[-1]
-    parent = _place(centres, e_x, e_z, w_parent[:, None, None] * polygon[None])  # (p+1, M, 3)
+    parent_axes = jnp.stack(
+        [centres, w_parent[:, None] * e_x, w_parent[:, None] * e_z], axis=1
+    )  # (p+1, 3, 3)
+    parent_coefficients = jnp.concatenate([jnp.ones((M, 1), dtype), polygon], axis=1)  # (M, 3)
+    parent = jnp.einsum("mk,hkd->hmd", parent_coefficients, parent_axes)  # (p+1, M, 3)
     parent_vertices = parent.reshape(-1, 3)
     if topology.root_cap:
         parent_vertices = jnp.concatenate([parent_vertices, centres[:1]])
@@ -113,24 +112,33 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     ellipses = _split.child_ellipses(chord, ratios, pose.beta, M)  # (q, M, 2)
     blend = jnp.asarray(_smoothstep(n / BLEND_LENGTH), dtype)
 
-    def one_child(guide, slice_local, ellipse_local):
-        # The child's sub-axes are the parent's e_z at t_g; its own frame carries the ellipse,
-        # the parent's frame at t(n) carries the slice so that ring 0 lies exactly in the
-        # parent's section plane at M(u).
-        centre, cx, _, cz = guide_frames(guide, sz, n, tangent_fallback=py)
-        scaled = w_child[:, None, None]
-        from_slice = _place(jnp.zeros_like(centre), px, pz, scaled * slice_local[None])
-        from_ellipse = _place(jnp.zeros_like(centre), cx, cz, scaled * ellipse_local[None])
-        rings = (
-            centre[:, None]
-            + (1.0 - blend)[:, None, None] * from_slice
-            + blend[:, None, None] * from_ellipse
-        )
-        if topology.tip_cap:
-            return jnp.concatenate([rings.reshape(-1, 3), centre[-1:]])
-        return jnp.concatenate([rings[:-1].reshape(-1, 3), centre[-1:]])
-
-    children = jax.vmap(one_child)(guides, slices, ellipses)  # (q, Vc, 3)
+    # Child frames: the child's sub-axes are the parent's e_z at t_g; its own frame carries
+    # the ellipse, the parent's frame at t(n) carries the slice so that ring 0 lies exactly
+    # in the parent's section plane at M(u).
+    centre, cx, _, cz = jax.vmap(lambda g: guide_frames(g, sz, n, tangent_fallback=py))(guides)
+    slice_weight = ((1.0 - blend) * w_child)[:, None]  # (r+1, 1)
+    ellipse_weight = (blend * w_child)[:, None]
+    # Each ring vertex is centre + s_x (w' p_x) + s_z (w' p_z) + e_x (w'' c_x) + e_z (w'' c_z):
+    # written as one small contraction per ring, which XLA runs as a matrix product. As a
+    # plain elementwise expression it fuses the per-ring trigonometry and powers into the
+    # per-vertex loop and recomputes them for every vertex.
+    axes = jnp.stack(
+        [
+            centre,
+            jnp.broadcast_to(slice_weight * px, centre.shape),
+            jnp.broadcast_to(slice_weight * pz, centre.shape),
+            ellipse_weight * cx,
+            ellipse_weight * cz,
+        ],
+        axis=2,
+    )  # (q, r+1, 5, 3)
+    ones = jnp.ones(slices.shape[:2] + (1,), dtype)
+    coefficients = jnp.concatenate([ones, slices, ellipses], axis=-1)  # (q, M, 5)
+    rings = jnp.einsum("qmk,qrkd->qrmd", coefficients, axes)  # (q, r+1, M, 3)
+    if topology.tip_cap:
+        children = jnp.concatenate([rings.reshape(q, -1, 3), centre[:, -1:]], axis=1)
+    else:
+        children = jnp.concatenate([rings[:, :-1].reshape(q, -1, 3), centre[:, -1:]], axis=1)
     return jnp.concatenate([parent_vertices, children.reshape(-1, 3)])
 
 
