@@ -1,0 +1,214 @@
+"""The fit's residuals and loss: soft silhouette against the mask, plus priors (`architecture.md`).
+
+Solver parameterisation (`FitParams`, one keyframe): guide control points free; `u` through
+a sigmoid onto `U_RANGE`; ratios through a softmax (the simplex); `β` an angle; child edit
+offsets `D_{j,g}` for `g ≥ 1` free (`D_{j,0} = 0`); the section scale `log a` and the taper
+exponent `log v` free only where `FitData.shape_free` is 1 (the first frame of a sequence),
+else held at the data's values. Sub-axes stay `+z`; `b / a` stays at the first guess's.
+
+Residuals (`residuals`, one vector, `loss = ½ Σ r²`), all dimensionless:
+
+- silhouette: `(A − M) · √(1 + λ_b |d| / r₀) / √area` per pixel, with `A` the soft
+  silhouette, `M` the target mask at the fit's resolution (area-averaged), `d` the
+  target's signed distance transform and `r₀` 5% of the frame: the distance weighting is the
+  boundary term (a pixel wrongly covered far from the drawn outline costs more);
+- root and tips: the guide's root and each child's tip against the target's (world units);
+- priors: smooth child offsets (second differences along the child), small depth (`z` of
+  control points and of the offsets), ratios away from 0, and across a sequence temporal
+  smoothness to the previous frame's fit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from fit.init import U_RANGE, FirstGuess
+from model import Pose, Shape, SilhouetteSettings, Topology, build_mesh, mesh_faces, soft_silhouette
+
+
+@dataclasses.dataclass(frozen=True)
+class LossWeights:
+    """Weights of the loss terms (static: part of the compiled function's key)."""
+
+    boundary: float = 1.0
+    root: float = 2.0
+    tips: float = 1.0
+    smooth: float = 0.5
+    depth: float = 0.2
+    ratio: float = 0.2
+    ratio_floor: float = 0.08
+    temporal: float = 0.3
+
+
+class FitParams(eqx.Module):
+    """The solver's unknowns for one keyframe (see the module docs).
+
+    Attributes:
+        control_points: `(c, 3)` world units.
+        u_logit: `u = lo + (hi − lo) sigmoid(u_logit)`, `U_RANGE`.
+        ratio_logits: `(q,)`, `ratios = softmax(ratio_logits)`.
+        beta: radians.
+        offsets: `(q, c − 1, 3)`, `D_{j,g}` for `g = 1..c−1`.
+        log_a: log section semi-axis `a`; `log_exponent`: log taper exponent `v`.
+    """
+
+    control_points: Float[Array, "c 3"]
+    u_logit: Float[Array, ""]
+    ratio_logits: Float[Array, " q"]
+    beta: Float[Array, ""]
+    offsets: Float[Array, "q g 3"]
+    log_a: Float[Array, ""]
+    log_exponent: Float[Array, ""]
+
+
+class FitData(eqx.Module):
+    """One frame's target at the fit's resolution, and the sequence context.
+
+    Attributes:
+        mask: `(H, W)` target coverage in `[0, 1]`.
+        weight: `(H, W)` per-pixel residual weight `√(1 + λ_b |d| / r₀) / √area`.
+        matrix: `(3, 4)` camera at this resolution.
+        root: `(2,)` world `(x, y)` of the target's root.
+        tips: `(q, 2)` world `(x, y)` of the target's tips in child order.
+        tip_weight: 1 where the target's tips are used (their count is `q`), else 0.
+        previous: the previous frame's `FitParams` (temporal term).
+        temporal_weight: 1 on a warm-started sequence frame, else 0.
+        shape0: `(2,)` `(log a, log v)` held when `shape_free` is 0.
+        shape_free: 1 to fit section and taper, 0 to hold them.
+        b_over_a: section aspect `b / a`.
+    """
+
+    mask: Float[Array, "H W"]
+    weight: Float[Array, "H W"]
+    matrix: Float[Array, "3 4"]
+    root: Float[Array, " 2"]
+    tips: Float[Array, "q 2"]
+    tip_weight: Float[Array, ""]
+    previous: FitParams
+    temporal_weight: Float[Array, ""]
+    shape0: Float[Array, " 2"]
+    shape_free: Float[Array, ""]
+    b_over_a: Float[Array, ""]
+
+
+def _logit(p):
+    p = np.clip(p, 1e-4, 1 - 1e-4)
+    return np.log(p / (1 - p))
+
+
+def encode(guess: FirstGuess) -> FitParams:
+    """The solver's parameters of a first guess (float32)."""
+    lo, hi = U_RANGE
+    u = np.clip((guess.u - lo) / (hi - lo), 0.0, 0.985)
+    f = np.asarray(guess.ratios, np.float64)
+    return FitParams(
+        control_points=jnp.asarray(guess.control_points, jnp.float32),
+        u_logit=jnp.float32(_logit(u)),
+        ratio_logits=jnp.asarray(
+            np.log(np.maximum(f, 1e-4)) - np.log(np.maximum(f, 1e-4)).mean(), jnp.float32
+        ),
+        beta=jnp.float32(guess.beta),
+        offsets=jnp.asarray(np.asarray(guess.child_offsets)[:, 1:], jnp.float32),
+        log_a=jnp.float32(np.log(guess.a)),
+        log_exponent=jnp.float32(np.log(max(guess.exponent, 1e-3))),
+    )
+
+
+def decode(params: FitParams, data: FitData) -> tuple[Shape, Pose]:
+    """The model's `Shape` and `Pose` of solver parameters (differentiable)."""
+    lo, hi = U_RANGE
+    free = data.shape_free
+    log_a = data.shape0[0] + free * (params.log_a - data.shape0[0])
+    log_v = data.shape0[1] + free * (params.log_exponent - data.shape0[1])
+    a = jnp.exp(log_a)
+    shape = Shape(a, a * data.b_over_a, jnp.zeros_like(a), jnp.exp(log_v))
+    q = params.ratio_logits.shape[0]
+    c = params.control_points.shape[0]
+    offsets = jnp.concatenate([jnp.zeros((q, 1, 3), params.offsets.dtype), params.offsets], 1)
+    pose = Pose(
+        params.control_points,
+        jnp.tile(jnp.asarray([0.0, 0.0, 1.0], params.control_points.dtype), (c, 1)),
+        lo + (hi - lo) * jax.nn.sigmoid(params.u_logit),
+        jax.nn.softmax(params.ratio_logits),
+        params.beta,
+        offsets,
+    )
+    return shape, pose
+
+
+def child_tip_indices(topology: Topology) -> np.ndarray:
+    """Vertex index of each child's tip centre in `build_mesh`'s layout (`model/_mesh.py`)."""
+    M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
+    parent = (p + 1) * M + 1 if topology.root_cap else 1 + p * M
+    child = (r + 1) * M + 1 if topology.tip_cap else r * M + 1
+    return parent + child * (np.arange(q) + 1) - 1
+
+
+def project_xy(matrix, vertices):
+    return vertices @ matrix[:2, :3].T + matrix[:2, 3]
+
+
+def render(topology: Topology, params: FitParams, data: FitData, sigma, capacity: int):
+    """Soft silhouette `(H, W)` of the parameters and the pairs the rasteriser needed."""
+    shape, pose = decode(params, data)
+    vertices = build_mesh(topology, shape, pose)
+    xy = project_xy(data.matrix, vertices)
+    h, w = data.mask.shape
+    settings = SilhouetteSettings(sigma, capacity=capacity)
+    out = soft_silhouette(xy, jnp.asarray(mesh_faces(topology)), (w, h), settings)
+    return out.image, out.needed, vertices
+
+
+def _pose_vector(params: FitParams) -> Float[Array, " n"]:
+    lo, hi = U_RANGE
+    return jnp.concatenate(
+        [
+            params.control_points.ravel(),
+            (lo + (hi - lo) * jax.nn.sigmoid(params.u_logit))[None] * 4.0,
+            jax.nn.softmax(params.ratio_logits) * 2.0,
+            params.offsets.ravel(),
+            jnp.sin(params.beta)[None] * 0.2,
+            jnp.cos(params.beta)[None] * 0.2,
+        ]
+    )
+
+
+def residuals(
+    topology: Topology,
+    weights: LossWeights,
+    capacity: int,
+    params: FitParams,
+    data: FitData,
+    sigma,
+) -> tuple[Float[Array, " n"], Array]:
+    """The residual vector of `params` against `data` at blur `sigma`, and the pairs needed."""
+    image, needed, vertices = render(topology, params, data, sigma, capacity)
+    silhouette = ((image - data.mask) * data.weight).ravel()
+    root = weights.root * (params.control_points[0, :2] - data.root)
+    tip_xy = vertices[child_tip_indices(topology), :2]
+    tips = (weights.tips * data.tip_weight) * (tip_xy - data.tips).ravel()
+    q = topology.children
+    full = jnp.concatenate([jnp.zeros((q, 1, 3), params.offsets.dtype), params.offsets], 1)
+    smooth = weights.smooth * (full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]).ravel()
+    depth = weights.depth * jnp.concatenate(
+        [params.control_points[:, 2], params.offsets[..., 2].ravel()]
+    )
+    f = jax.nn.softmax(params.ratio_logits)
+    ratio = weights.ratio * jax.nn.relu(weights.ratio_floor - f) / weights.ratio_floor
+    temporal = (weights.temporal * data.temporal_weight) * (
+        _pose_vector(params) - _pose_vector(data.previous)
+    )
+    r = jnp.concatenate([silhouette, root, tips, smooth, depth, ratio, temporal])
+    return r, needed
+
+
+def loss(topology, weights, capacity, params, data, sigma) -> Float[Array, ""]:
+    """`½ Σ r²` of `residuals`."""
+    r, _ = residuals(topology, weights, capacity, params, data, sigma)
+    return 0.5 * jnp.sum(r * r)

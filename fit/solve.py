@@ -1,0 +1,469 @@
+"""One frame with Optimistix: the first guess → a keyframe matching the drawn lock.
+
+Coarse to fine (`Stage`s): a blurry, small soft silhouette first, then sharper and larger.
+Every stage is one jitted solve per (topology, resolution, capacity, solver, steps), reused
+across frames and stages of the same size (`σ` and the target are dynamic). Two solvers:
+
+- `"bfgs"`: `optimistix.BFGS` on the scalar loss `½ Σ r²` (reverse-mode gradient);
+- `"lm"`: `optimistix.LevenbergMarquardt` on the residual vector. The rasteriser has only a
+  reverse-mode derivative (`custom_vjp`) and a reverse-mode Jacobian would take one pass
+  per pixel, so the residual function carries a `custom_jvp` whose tangent is a central
+  finite-difference Jacobian (one batched forward render per parameter) times the
+  tangent: linear in the tangent, which is all Gauss–Newton-type solvers need.
+
+Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns
+its best iterate; a non-finite result falls back to the stage's start and says so.
+Multi-start: the first stage solves a few `(β, u)` starts at once with `vmap` and keeps
+the one of least loss.
+
+The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
+sized generously from the starts (`CAPACITY_MARGIN` × the pairs they need, rounded up to a
+power of two), and after each stage the pairs the result needs are checked; a stage that
+overflowed is solved again with more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+
+import cv2
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jax.flatten_util import ravel_pytree
+
+from fit.extract import Target
+from fit.formats import Camera, Keyframe
+from fit.init import FirstGuess, order_tips, pixels_to_world
+from fit.loss import FitData, FitParams, LossWeights, decode, encode, loss, render, residuals
+from model import SilhouetteSettings, Topology, guide_frames, pairs_needed, soft_silhouette
+
+CAPACITY_MARGIN = 1.6
+IOU_SIGMA = 0.02
+"""`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One coarse-to-fine stage: the longer image side in pixels, `σ` in px², max steps."""
+
+    size: int
+    sigma: float
+    steps: int
+
+
+DEFAULT_STAGES = (Stage(128, 0.5, 80), Stage(128, 0.12, 60), Stage(256, 0.08, 20))
+"""Blurry stages bias a multi-layer mesh thin (the soft union `1 − Π(1 − D)` of a tube's
+front and back faces is wider than one layer), so `σ` stays under a pixel from the start."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveSettings:
+    """How one frame is solved.
+
+    Attributes:
+        stages: the coarse-to-fine stages.
+        solver: `"bfgs"` or `"lm"`.
+        weights: the loss weights.
+        starts: `(Δβ, Δu)` offsets of the multi-start (the first stage), added to the guess.
+        rtol, atol: the solvers' Cauchy termination tolerances.
+    """
+
+    stages: tuple[Stage, ...] = DEFAULT_STAGES
+    solver: str = "bfgs"
+    weights: LossWeights = LossWeights()
+    starts: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.15))
+    rtol: float = 1e-4
+    atol: float = 1e-5
+
+    def __post_init__(self):
+        if self.solver not in ("bfgs", "lm"):
+            raise ValueError(f"solver must be 'bfgs' or 'lm', got {self.solver!r}")
+        if not self.stages:
+            raise ValueError("stages must not be empty")
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """One fitted frame.
+
+    Attributes:
+        params: the solver's `FitParams`.
+        keyframe: the fitted pose as a `Keyframe` (frame number set by the caller).
+        a, b, peak, exponent: section and taper of the fit.
+        iou: IoU of the near-hard silhouette against the target mask at full size.
+        loss: the final stage's loss.
+        iterations: solver steps over all stages (the kept start's).
+        seconds: wall time of the fit.
+        fallback: a stage diverged or did not finish and its best iterate (or start) was kept.
+        message: what happened, for the user.
+    """
+
+    params: FitParams
+    keyframe: Keyframe
+    a: float
+    b: float
+    peak: float
+    exponent: float
+    iou: float
+    loss: float
+    iterations: int
+    seconds: float
+    fallback: bool
+    message: str
+
+
+# ------------------------------------------------------------------------------- data
+
+
+def stage_size(image_size: tuple[int, int], size: int) -> tuple[int, int]:
+    """`(h, w)` of a stage whose longer side is `size` (never above the frame's size)."""
+    h, w = image_size
+    f = min(1.0, size / max(h, w))
+    return max(8, round(h * f)), max(8, round(w * f))
+
+
+def guide_end(params: FitParams, data_like=None):
+    """World end point and split direction at `t = 1` of the parameters' guide."""
+    c = params.control_points.shape[0]
+    sub = jnp.tile(jnp.asarray([0.0, 0.0, 1.0], jnp.float32), (c, 1))
+    centre, e_x, _, e_z = guide_frames(params.control_points, sub, jnp.ones((1,), jnp.float32))
+    beta = float(params.beta)
+    return np.asarray(centre[0]), np.asarray(math.cos(beta) * e_x[0] + math.sin(beta) * e_z[0])
+
+
+def make_data(
+    target: Target,
+    camera: Camera,
+    size: int,
+    params: FitParams,
+    weights: LossWeights,
+    *,
+    previous: FitParams | None = None,
+    shape0: tuple[float, float] | None = None,
+    shape_free: bool = True,
+    b_over_a: float = 0.5,
+) -> FitData:
+    """The `FitData` of `target` at a stage of longer side `size`."""
+    h, w = target.image_size
+    hr, wr = stage_size((h, w), size)
+    mask = cv2.resize(target.mask.astype(np.float32), (wr, hr), interpolation=cv2.INTER_AREA)
+    dist = cv2.resize(target.distance.astype(np.float32), (wr, hr), interpolation=cv2.INTER_AREA)
+    dist = dist * (wr / w)
+    r0 = 0.05 * min(hr, wr)
+    area = max(float(mask.sum()), 1.0)
+    weight = np.sqrt(1.0 + weights.boundary * np.abs(dist) / r0) / np.sqrt(area)
+    matrix = np.asarray(camera.matrix, np.float64).copy()
+    matrix[0] *= wr / w
+    matrix[1] *= hr / h
+    q = params.ratio_logits.shape[0]
+    root = pixels_to_world(camera, np.asarray(target.root)[None])[0, :2]
+    tips_px = np.asarray(target.tips).reshape(-1, 2)
+    if len(tips_px) >= 1 and (q == 1 or len(tips_px) >= 2):
+        end, split_dir = guide_end(params)
+        tips = order_tips(target, camera, end, split_dir, q)[:, :2]
+        tip_weight = 1.0 if len(tips_px) == q else 0.3
+    else:
+        tips, tip_weight = np.zeros((q, 2)), 0.0
+    if shape0 is None:
+        shape0 = (float(params.log_a), float(params.log_exponent))
+    f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
+    return FitData(
+        mask=f32(mask),
+        weight=f32(weight),
+        matrix=f32(matrix),
+        root=f32(root),
+        tips=f32(tips),
+        tip_weight=f32(tip_weight),
+        previous=previous if previous is not None else params,
+        temporal_weight=f32(1.0 if previous is not None else 0.0),
+        shape0=f32(shape0),
+        shape_free=f32(1.0 if shape_free else 0.0),
+        b_over_a=f32(b_over_a),
+    )
+
+
+def _round_up(n: int) -> int:
+    return 1 << max(10, int(math.ceil(math.log2(max(n, 1)))))
+
+
+def pairs_for(topology: Topology, params: FitParams, data: FitData, sigma: float) -> int:
+    """The (tile, triangle) pairs the soft silhouette of `params` needs (batched: the max)."""
+    from fit.loss import project_xy
+    from model import build_mesh, mesh_faces
+
+    def one(p):
+        shape, pose = decode(p, data)
+        return project_xy(data.matrix, build_mesh(topology, shape, pose))
+
+    lead = params.u_logit.shape
+    xy = jax.vmap(one)(params) if lead else one(params)
+    h, w = data.mask.shape
+    n = pairs_needed(xy, jnp.asarray(mesh_faces(topology)), (w, h), SilhouetteSettings(sigma))
+    return int(jnp.max(n))
+
+
+# ---------------------------------------------------------------------------- solvers
+
+
+def _fd_residuals(res_flat, h: float):
+    """`res_flat` with a `custom_jvp` whose tangent is a central-difference Jacobian · v."""
+
+    @jax.custom_jvp
+    def f(y):
+        return res_flat(y)
+
+    @f.defjvp
+    def f_jvp(primals, tangents):
+        (y,), (v,) = primals, tangents
+        r0 = res_flat(y)
+        steps = jnp.eye(y.shape[0], dtype=y.dtype) * h
+        cols = jax.lax.map(
+            lambda e: (res_flat(y + e) - res_flat(y - e)) / (2 * h), steps, batch_size=8
+        )
+        return r0, cols.T @ v
+
+    return f
+
+
+@functools.cache
+def _solve_fn(
+    topology: Topology,
+    weights: LossWeights,
+    capacity: int,
+    solver: str,
+    steps: int,
+    rtol: float,
+    atol: float,
+    batched: bool,
+):
+    def one(params0: FitParams, data: FitData, sigma):
+        y0, unravel = ravel_pytree(params0)
+
+        def res_flat(y):
+            return residuals(topology, weights, capacity, unravel(y), data, sigma)[0]
+
+        if solver == "bfgs":
+
+            def fn(y, _):
+                r = res_flat(y)
+                return 0.5 * jnp.sum(r * r)
+
+            sol = optx.minimise(
+                fn,
+                optx.BestSoFarMinimiser(optx.BFGS(rtol=rtol, atol=atol)),
+                y0,
+                max_steps=steps,
+                throw=False,
+            )
+        else:
+            fd = _fd_residuals(res_flat, 1e-3)
+            sol = optx.least_squares(
+                lambda y, _: fd(y),
+                optx.BestSoFarLeastSquares(optx.LevenbergMarquardt(rtol=rtol, atol=atol)),
+                y0,
+                max_steps=steps,
+                throw=False,
+                options={"jac": "fwd"},
+            )
+        y = sol.value
+        r = res_flat(y)
+        value = 0.5 * jnp.sum(r * r)
+        start = 0.5 * jnp.sum(res_flat(y0) ** 2)
+        finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(value)
+        y = jnp.where(finite, y, y0)
+        value = jnp.where(finite, value, start)
+        # Running out of steps is not a failure: the best iterate so far is kept.
+        ok = (sol.result == optx.RESULTS.successful) | (sol.stats["num_steps"] >= steps)
+        return unravel(y), value, sol.stats["num_steps"], ok & finite, finite
+
+    if batched:
+        one = jax.vmap(one, in_axes=(0, None, None))
+    return eqx.filter_jit(one)
+
+
+def _stack(params: list[FitParams]) -> FitParams:
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+
+
+def solve_stage(
+    topology: Topology,
+    params: FitParams | list[FitParams],
+    data: FitData,
+    stage: Stage,
+    settings: SolveSettings,
+):
+    """Solve one stage from one start (or several, batched): the best `(params, loss,
+    steps, ok, finite)`."""
+    batched = isinstance(params, list)
+    start = _stack(params) if batched else params
+    capacity = _round_up(int(CAPACITY_MARGIN * pairs_for(topology, start, data, stage.sigma)))
+    for _ in range(4):
+        fn = _solve_fn(
+            topology,
+            settings.weights,
+            capacity,
+            settings.solver,
+            stage.steps,
+            settings.rtol,
+            settings.atol,
+            batched,
+        )
+        out, value, steps, ok, finite = fn(start, data, jnp.float32(stage.sigma))
+        needed = pairs_for(topology, out, data, stage.sigma)
+        if needed <= capacity:
+            break
+        capacity = _round_up(int(CAPACITY_MARGIN * needed))  # overflowed: solve again
+    if batched:
+        k = int(jnp.argmin(value))
+        out = jax.tree.map(lambda x: x[k], out)
+        value, steps, ok, finite = value[k], steps[k], ok[k], finite[k]
+    return out, float(value), int(steps), bool(ok), bool(finite)
+
+
+# -------------------------------------------------------------------------- one frame
+
+
+def hard_silhouette(topology: Topology, params: FitParams, data: FitData) -> np.ndarray:
+    """`(H, W)` bool: the near-hard silhouette (`IOU_SIGMA`) at `data`'s size, > ½."""
+    from fit.loss import project_xy
+    from model import build_mesh, mesh_faces
+
+    shape, pose = decode(params, data)
+    xy = project_xy(data.matrix, build_mesh(topology, shape, pose))
+    h, w = data.mask.shape
+    faces = jnp.asarray(mesh_faces(topology))
+    n = int(pairs_needed(xy, faces, (w, h), SilhouetteSettings(IOU_SIGMA)))
+    out = _hard_fn(_round_up(n), (w, h))(xy, faces)
+    return np.asarray(out) > 0.5
+
+
+@functools.cache
+def _hard_fn(capacity: int, size: tuple[int, int]):
+    def fn(xy, faces):
+        return soft_silhouette(
+            xy, faces, size, SilhouetteSettings(IOU_SIGMA, capacity=capacity)
+        ).image
+
+    return jax.jit(fn)
+
+
+def starts_of(params: FitParams, settings: SolveSettings) -> list[FitParams]:
+    """The multi-start: `params` with `β` and `u` moved by each of `settings.starts`."""
+    from fit.init import U_RANGE
+
+    lo, hi = U_RANGE
+    u = lo + (hi - lo) * float(jax.nn.sigmoid(params.u_logit))
+    out = []
+    for d_beta, d_u in settings.starts:
+        uu = float(np.clip((u + d_u - lo) / (hi - lo), 0.02, 0.985))
+        out.append(
+            eqx.tree_at(
+                lambda p: (p.beta, p.u_logit),
+                params,
+                (params.beta + d_beta, jnp.float32(math.log(uu / (1 - uu)))),
+            )
+        )
+    return out
+
+
+def fit_frame(
+    target: Target,
+    camera: Camera,
+    topology: Topology,
+    start: FitParams,
+    settings: SolveSettings = SolveSettings(),
+    *,
+    previous: FitParams | None = None,
+    shape_free: bool = True,
+    b_over_a: float = 0.5,
+    multistart: bool = True,
+) -> FitResult:
+    """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit)."""
+    t0 = time.perf_counter()
+    shape0 = (float(start.log_a), float(start.log_exponent))
+    params = start
+    iterations, fallback, notes = 0, False, []
+    value = float("nan")
+    data = None
+    for k, stage in enumerate(settings.stages):
+        data = make_data(
+            target,
+            camera,
+            stage.size,
+            params,
+            settings.weights,
+            previous=previous,
+            shape0=shape0,
+            shape_free=shape_free,
+            b_over_a=b_over_a,
+        )
+        many = multistart and k == 0 and len(settings.starts) > 1 and topology.children > 1
+        begin = starts_of(params, settings) if many else params
+        params, value, steps, ok, finite = solve_stage(topology, begin, data, stage, settings)
+        iterations += steps
+        if not finite:
+            fallback = True
+            notes.append(f"stage {k + 1} diverged: kept its start")
+        elif not ok:
+            fallback = True
+            notes.append(f"stage {k + 1} stopped early: kept its best iterate")
+    full = make_data(
+        target,
+        camera,
+        max(target.image_size),
+        params,
+        settings.weights,
+        shape0=shape0,
+        shape_free=shape_free,
+        b_over_a=b_over_a,
+    )
+    mask = hard_silhouette(topology, params, full)
+    inter = np.logical_and(mask, target.mask).sum()
+    union = np.logical_or(mask, target.mask).sum()
+    iou = float(inter / union) if union else 1.0
+    shape, pose = decode(params, full)
+    keyframe = Keyframe.from_pose(0.0, pose)
+    return FitResult(
+        params=params,
+        keyframe=keyframe,
+        a=float(shape.a),
+        b=float(shape.b),
+        peak=float(shape.peak),
+        exponent=float(shape.exponent),
+        iou=iou,
+        loss=value,
+        iterations=iterations,
+        seconds=time.perf_counter() - t0,
+        fallback=fallback,
+        message="; ".join(notes) if notes else "converged",
+    )
+
+
+def fit_guess(
+    target: Target, camera: Camera, guess: FirstGuess, settings: SolveSettings = SolveSettings()
+) -> FitResult:
+    """Fit one frame from a first guess (`fit.init.first_guess`)."""
+    return fit_frame(
+        target, camera, guess.topology, encode(guess), settings, b_over_a=guess.b / guess.a
+    )
+
+
+__all__ = [
+    "DEFAULT_STAGES",
+    "FitResult",
+    "SolveSettings",
+    "Stage",
+    "fit_frame",
+    "fit_guess",
+    "hard_silhouette",
+    "make_data",
+    "solve_stage",
+    "loss",
+    "render",
+]

@@ -1,0 +1,74 @@
+"""First guess from a target (`fit/init.py`)."""
+
+import numpy as np
+import pytest
+
+from fit.init import (
+    CAMERA_SCALE,
+    centre_line,
+    first_guess,
+    fit_guide,
+    frame_camera,
+    pixels_to_world,
+)
+from model import basis
+from tests.fit._fitdata import SYNTHETIC, manifest, truth_target
+
+
+def test_camera_puts_the_root_at_the_origin_y_up():
+    cam = frame_camera((256, 200), (120.0, 40.0))
+    assert cam.image_size == (200, 256)
+    assert cam.matrix[0, 0] == pytest.approx(CAMERA_SCALE * 200)
+    assert cam.matrix[1, 1] == pytest.approx(-CAMERA_SCALE * 200)
+    w = pixels_to_world(cam, np.array([[120.0, 40.0], [120.0, 165.0]]))
+    np.testing.assert_allclose(w[0], 0.0, atol=1e-12)
+    assert w[1, 1] == pytest.approx(-1.0)  # 125 px down is one unit down (y up)
+    np.testing.assert_allclose(cam.project(w), [[120.0, 40.0], [120.0, 165.0]])
+
+
+def test_fit_guide_recovers_a_clamped_spline():
+    ctrl = np.array([[0.0, 0.0], [0.1, -0.3], [0.3, -0.7], [0.2, -1.0]])
+    t = np.linspace(0, 1, 200)
+    pts = np.asarray(basis(np.asarray(t, np.float32), 4), np.float64) @ ctrl
+    # Chord-length parameters differ from t, so the fit is close, not exact.
+    got = fit_guide(pts)
+    np.testing.assert_allclose(got[0], ctrl[0])
+    np.testing.assert_allclose(got[-1], ctrl[-1], atol=0.02)
+
+
+@pytest.mark.parametrize("index", [0, 3])
+def test_first_guess_follows_the_drawn_lock(index):
+    entry = manifest(SYNTHETIC)[index]
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam)
+    k = entry["k"]
+    assert guess.topology.children == target.children == k
+    np.testing.assert_allclose(cam.project(guess.control_points[:1]), [target.root], atol=1e-6)
+    tip_mean = np.mean(target.tips, axis=0)
+    assert np.linalg.norm(cam.project(guess.control_points[-1:])[0] - tip_mean) < 12.0
+    assert np.all(guess.control_points[:, 2] == 0) and np.all(guess.child_offsets[:, :, 2] == 0)
+    assert np.all(guess.child_offsets[:, 0] == 0)
+    # The section is about as wide as the drawn trunk (the truth's half-width is 8–20 px).
+    assert 5.0 < guess.a * cam.matrix[0, 0] < 25.0
+    if k == 1:
+        assert guess.u == 1.0 and np.all(guess.child_offsets == 0)
+    else:
+        assert 0.15 <= guess.u <= 0.9
+        assert abs(guess.u - entry["u"]) < 0.25
+        assert np.abs(guess.child_offsets).max() > 0.01  # children bent toward the tips
+
+
+def test_centre_line_runs_root_to_tips():
+    entry = manifest(SYNTHETIC)[1]
+    target = truth_target(SYNTHETIC, entry)
+    line = centre_line(target)
+    np.testing.assert_allclose(line[0], target.root)
+    np.testing.assert_allclose(line[-1], np.mean(target.tips, axis=0), atol=1e-9)
+
+
+def test_children_given_override_the_estimate():
+    entry = manifest(SYNTHETIC)[3]
+    target = truth_target(SYNTHETIC, entry)
+    guess = first_guess(target, frame_camera(target.image_size, target.root), children=2)
+    assert guess.topology.children == 2 and guess.ratios.shape == (2,)
