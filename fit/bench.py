@@ -39,12 +39,17 @@ def _sections() -> dict[str, Callable[[], dict]]:
 
         return bench_preview()
 
+    def fit():
+        from fit._bench_fit import bench_fit
+
+        return bench_fit()
+
     def raster():
         from fit._bench_raster import bench_raster
 
         return bench_raster()
 
-    return {"model": model, "preview": preview, "raster": raster}
+    return {"model": model, "preview": preview, "raster": raster, "fit": fit}
 
 
 def run_bench(section: str, json_file: str | None) -> dict:

@@ -189,7 +189,8 @@ def first_guess(target: Target, camera: Camera, children: int | None = None) -> 
             for bp in np.asarray(target.branch_points).reshape(-1, 2)
         ]
         ts = [t for t in ts if 0.12 < t < 0.97]
-        u = float(np.clip(min(ts), 0.15, 0.9)) if ts else 0.55
+        # No fork in the drawing (one tip): the split starts near the tip (unsplit).
+        u = float(np.clip(min(ts), 0.15, 0.9)) if ts and target.children > 1 else 0.95
 
     # Section and taper from the inscribed radius before the split: a (1 − t)^v.
     inside = np.maximum(-np.asarray(target.distance, np.float64), 0.0) + 0.5

@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import equinox as eqx
 import numpy as np
 
 from fit._io import HairfitError
@@ -183,8 +184,13 @@ def fit_sequence(
         else:
             start = previous
             b_over_a = shape[1] / shape[0]
-            if init is not None and k == 0:
-                first = False
+            if target.children > 1:
+                # The drawing forks: take u and the children's bend from this frame's own
+                # guess (a warm start from an unsplit frame never finds the split alone).
+                own = encode(first_guess(target, camera, children=topology.children))
+                start = eqx.tree_at(
+                    lambda p: (p.u_logit, p.offsets), start, (own.u_logit, own.offsets)
+                )
         result: FitResult = fit_frame(
             target,
             camera,

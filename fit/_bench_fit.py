@@ -1,0 +1,101 @@
+"""`hairfit bench fit`: fitting speed and accuracy on the shipped drawn frames.
+
+Targets are the shipped synthetic frames' ground-truth masks (so the figures measure the
+fitter, not the extraction). Figures:
+
+- `compile_seconds`: the first fit of a topology minus a second fit of the same frame;
+- `frame_seconds`: median wall time of one 256² frame from its first guess, compiled;
+- `iou_median`: the median IoU of those fits;
+- `sequence_seconds_24`: 24 frames (`swing_a` three times over) as one warm-started sequence;
+- `solvers`: for BFGS and Levenberg–Marquardt on the same frames, median seconds and IoU
+  (LM with fewer steps per stage: each of its steps costs a finite-difference Jacobian).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from fit.extract import read_mask, target_from_mask
+from fit.init import first_guess, frame_camera
+from fit.sequence import fit_sequence
+from fit.solve import DEFAULT_STAGES, SolveSettings, fit_guess
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+FRAMES = (1, 2, 4, 5, 7, 8)
+"""Synthetic frames timed (q = 2 and 3)."""
+
+
+def _targets(folder: Path, indices=None):
+    frames = json.loads((folder / "manifest.json").read_text())["frames"]
+    chosen = frames if indices is None else [frames[i] for i in indices]
+    return [(e, target_from_mask(read_mask(folder / e["mask"]))) for e in chosen]
+
+
+def _fit(entry, target, settings):
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    t0 = time.perf_counter()
+    result = fit_guess(target, cam, guess, settings)
+    return time.perf_counter() - t0, result
+
+
+def bench_fit() -> dict:
+    settings = SolveSettings()
+    frames = _targets(DATA / "synthetic", FRAMES)
+    compiled: dict[int, float] = {}
+    seconds, ious = [], []
+    compile_seconds = 0.0
+    for entry, target in frames:
+        q = entry["k"]
+        if q not in compiled:
+            first, _ = _fit(entry, target, settings)
+            again, _ = _fit(entry, target, settings)
+            compiled[q] = first - again
+            compile_seconds = max(compile_seconds, first - again)
+        s, result = _fit(entry, target, settings)
+        seconds.append(s)
+        ious.append(result.iou)
+
+    lm_stages = tuple(dataclasses.replace(s, steps=max(4, s.steps // 6)) for s in DEFAULT_STAGES)
+    solvers = {}
+    for name, solver_settings in (
+        ("bfgs", settings),
+        ("lm", SolveSettings(stages=lm_stages, solver="lm")),
+    ):
+        times, scores = [], []
+        for entry, target in frames[:2]:
+            _fit(entry, target, solver_settings)  # compile
+            s, result = _fit(entry, target, solver_settings)
+            times.append(s)
+            scores.append(result.iou)
+        solvers[name] = {
+            "seconds": statistics.median(times),
+            "iou": statistics.median(scores),
+            "steps_per_stage": [s.steps for s in solver_settings.stages],
+        }
+
+    sequence = _targets(DATA / "sequences" / "swing_a") * 3
+    targets = [t for _, t in sequence]
+    names = [e["file"] for e, _ in sequence]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "seq.json"
+        fit_sequence(targets[:2], names[:2], out, children=3, settings=settings)  # compile
+        out.unlink()
+        t0 = time.perf_counter()
+        _, reports = fit_sequence(targets, names, out, children=3, settings=settings)
+        sequence_seconds = time.perf_counter() - t0
+    return {
+        "frame_seconds": statistics.median(seconds),
+        "compile_seconds": compile_seconds,
+        "sequence_seconds_24": sequence_seconds,
+        "iou_median": statistics.median(ious),
+        "iou_min": min(ious),
+        "sequence_iou_min": min(r.iou for r in reports),
+        "sequence_iou_median": statistics.median(r.iou for r in reports),
+        "solvers": solvers,
+    }

@@ -1,0 +1,51 @@
+"""`hairfit fit`: the command's contract (refusals, JSON, the keyframe file)."""
+
+import json
+
+import pytest
+
+from fit import solve
+from fit.cli import main
+from fit.formats import load_keyframes
+from tests.fit._fitdata import SMALL, SYNTHETIC
+
+
+def _run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["fit", "a.png"], "--seed"),
+        (["fit", "a.png", "--seed", "1,2", "--masks", "m.png"], "not both"),
+        (["fit", "a.png", "b.png", "--masks", "m.png"], "1 mask(s) for 2 frame(s)"),
+        (["fit", "a.png", "--seed", "1,2", "--children", "zero"], "--children"),
+        (["fit", "a.png", "--seed", "1,2", "--children", "0"], "≥ 1"),
+        (["fit", "missing.png", "--seed", "1,2"], "missing.png"),
+    ],
+)
+def test_refusals(args, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = _run(args, capsys)
+    assert code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_fit_one_frame_json(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
+    out = tmp_path / "kf.json"
+    frame = str(SYNTHETIC / "lock_000.png")
+    mask = str(SYNTHETIC / "lock_000_mask.png")
+    code, stdout, err = _run(
+        ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"], capsys
+    )
+    assert code == 0, err
+    obj = json.loads(stdout)
+    (row,) = obj["frames"]
+    assert set(row) >= {"iou", "loss", "iterations", "seconds"}
+    assert row["iou"] >= 0.92 and row["iterations"] > 0
+    kf = load_keyframes(out)
+    assert kf.camera.type == "orthographic" and kf.camera.matrix[1, 1] < 0
+    assert len(kf.bundles[0].keyframes) == 1 and obj["children"] == 1
