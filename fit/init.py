@@ -164,6 +164,57 @@ def _param_of(control_points: np.ndarray, xy: np.ndarray) -> float:
     return float(t[np.argmin(np.linalg.norm(curve[:, :2] - xy[:2], axis=1))])
 
 
+SPLIT_LEAD = 0.03
+"""The drawn children part visibly a little after the model's `u` (they start touching)."""
+
+
+def section_profile(target: Target, line_px: np.ndarray, reach: float | None = None):
+    """Covered width (px) and number of mask runs along the normal at each centre-line point.
+
+    `reach`: how far each side the normal is sampled (default 4× the largest inscribed
+    radius). Returns `(width, runs)`, both `(N,)`.
+    """
+    line_px = np.asarray(line_px, np.float64)
+    if reach is None:
+        reach = 4.0 * max(float(-np.min(target.distance)), 2.0)
+    d = np.gradient(line_px, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True) + 1e-9
+    normal = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    s = np.arange(-reach, reach + 0.25, 0.5)
+    pts = line_px[:, None, :] + s[None, :, None] * normal[:, None, :]
+    vals = (
+        ndi.map_coordinates(
+            target.mask.astype(np.float32), [pts[..., 1] - 0.5, pts[..., 0] - 0.5], order=1, cval=0
+        )
+        > 0.5
+    )
+    runs = (np.diff(vals.astype(np.int64), axis=1) == 1).sum(1) + vals[:, 0]
+    return vals.sum(1) * 0.5, runs
+
+
+def taper_fit(t: np.ndarray, half_width: np.ndarray) -> tuple[float, float]:
+    """`(log a, v)` of the least-squares `a (1 − t)^v` through `half_width` (linear in the
+    widths, so the tip's few thin samples don't dominate as they would in log space)."""
+    best = None
+    for v in np.linspace(0.1, 1.6, 151):
+        basis_v = (1.0 - t) ** v
+        a = float(basis_v @ half_width / max(basis_v @ basis_v, 1e-12))
+        err = float(np.sum((a * basis_v - half_width) ** 2))
+        if a > 0 and (best is None or err < best[0]):
+            best = (err, np.log(a), float(v))
+    return best[1], best[2]
+
+
+def split_parameter(t_line: np.ndarray, runs: np.ndarray, hold: int = 3) -> float | None:
+    """The first `t` in (0.1, 0.97) from which the normal crosses ≥ 2 runs for `hold`
+    samples in a row, or None."""
+    ok = (runs >= 2) & (t_line > 0.1) & (t_line < 0.97)
+    for k in range(len(ok) - hold + 1):
+        if ok[k : k + hold].all():
+            return float(t_line[k])
+    return None
+
+
 def first_guess(target: Target, camera: Camera, children: int | None = None) -> FirstGuess:
     """The first bundle guess for `target` seen by `camera` (world units of `frame_camera`).
 
@@ -179,30 +230,41 @@ def first_guess(target: Target, camera: Camera, children: int | None = None) -> 
     guide = fit_guide(line)
     guide[:, 2] = 0.0
 
-    # u: the first branch point past the root (skeleton forks a little below the split).
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line_px, axis=0), axis=1))])
-    t_line = arc / max(arc[-1], 1e-9)
+    # Width and split from the mask across the centre line (`section_profile`): the
+    # covered width along each normal is the bundle's full width `2 a w(t)` (the children
+    # share the parent's width, `model.md` §4), wherever the line runs; the inscribed radius
+    # is not (the mean line leaves the trunk's middle near the fork and runs between the
+    # children after it).
+    # Measured along the fitted guide (smooth: the skeleton's mean line wiggles near the
+    # root, and slanted normals read the width too wide), at the guide's own parameter.
+    t_line = np.linspace(0.0, 1.0, len(line_px))
+    m = np.asarray(camera.matrix, np.float64)
+    guide_px = _curve(guide, t_line)[:, :3] @ m[:2, :3].T + m[:2, 3]
+    width_px, runs = section_profile(target, guide_px)
     u = 1.0
     if q > 1:
+        # u: where the drawing's children part (the normal crosses two runs of the mask for
+        # a while), a little before it; else the first skeleton branch point past the root.
+        gap = split_parameter(t_line, runs)
         ts = [
             _param_of(guide, pixels_to_world(camera, bp)[0])
             for bp in np.asarray(target.branch_points).reshape(-1, 2)
         ]
         ts = [t for t in ts if 0.12 < t < 0.97]
-        # No fork in the drawing (one tip): the split starts near the tip (unsplit).
-        u = float(np.clip(min(ts), 0.15, 0.9)) if ts and target.children > 1 else 0.95
+        if gap is not None and target.children > 1:
+            u = float(np.clip(gap - SPLIT_LEAD, 0.15, 0.9))
+        elif ts and target.children > 1:
+            u = float(np.clip(min(ts), 0.15, 0.9))
+        else:
+            u = 0.95  # no fork in the drawing (one tip): the split starts near the tip
 
-    # Section and taper from the inscribed radius before the split: a (1 − t)^v.
-    inside = np.maximum(-np.asarray(target.distance, np.float64), 0.0) + 0.5
-    radius_px = ndi.map_coordinates(inside, [line_px[:, 1] - 0.5, line_px[:, 0] - 0.5], order=1)
-    keep = (t_line > 0.06) & (t_line < min(u, 0.92)) & (radius_px > 0.5)
+    # Section and taper: half the covered width, fitted as a (1 − t)^v.
+    keep = (t_line > 0.08) & (t_line < 0.92) & (width_px > 1.0)
     if keep.sum() >= 3:
-        x = np.log1p(-t_line[keep])
-        y = np.log(radius_px[keep] / scale)
-        v, log_a = np.polyfit(x, y, 1)
-        v = -v
+        log_a, v = taper_fit(t_line[keep], 0.5 * width_px[keep] / scale)
     else:
-        log_a, v = np.log(max(float(np.median(radius_px)), 1.0) / scale), 0.6
+        inside = np.maximum(-np.asarray(target.distance, np.float64), 0.0) + 0.5
+        log_a, v = np.log(max(float(inside.max()), 1.0) / scale), 0.6
     a = float(np.clip(np.exp(log_a), 0.01, 0.5))
     exponent = float(np.clip(v, 0.2, 1.6))
     topology = Topology.for_taper(
