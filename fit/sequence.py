@@ -184,13 +184,20 @@ def fit_sequence(
         else:
             start = previous
             b_over_a = shape[1] / shape[0]
+            alternatives = None
             if target.children > 1:
                 # The drawing forks: take u and the children's bend from this frame's own
-                # guess (a warm start from an unsplit frame never finds the split alone).
+                # guess (a warm start from an unsplit frame never finds the split alone),
+                # and solve this frame's whole own guess beside it (the previous guide's
+                # frames turn the own guess's offsets elsewhere when the lock swings).
                 own = encode(first_guess(target, camera, children=topology.children))
                 start = eqx.tree_at(
                     lambda p: (p.u_logit, p.offsets), start, (own.u_logit, own.offsets)
                 )
+                own = eqx.tree_at(
+                    lambda p: (p.log_a, p.log_exponent), own, (start.log_a, start.log_exponent)
+                )
+                alternatives = [own]
         result: FitResult = fit_frame(
             target,
             camera,
@@ -201,6 +208,7 @@ def fit_sequence(
             shape_free=first and track is None,
             b_over_a=b_over_a,
             multistart=first,
+            alternatives=None if first else alternatives,
         )
         if first and track is None:
             shape = (result.a, result.b, result.peak, result.exponent)

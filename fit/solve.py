@@ -383,8 +383,13 @@ def fit_frame(
     shape_free: bool = True,
     b_over_a: float = 0.5,
     multistart: bool = True,
+    alternatives: list[FitParams] | None = None,
 ) -> FitResult:
-    """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit)."""
+    """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit).
+
+    `alternatives`: other starts solved beside `start` in the first stage (batched, the one
+    of least loss kept), e.g. this frame's own first guess beside a warm start.
+    """
     t0 = time.perf_counter()
     shape0 = (float(start.log_a), float(start.log_exponent))
     params = start
@@ -405,6 +410,8 @@ def fit_frame(
         )
         many = multistart and k == 0 and len(settings.starts) > 1 and topology.children > 1
         begin = starts_of(params, settings) if many else params
+        if k == 0 and alternatives:
+            begin = (begin if isinstance(begin, list) else [begin]) + list(alternatives)
         params, value, steps, ok, finite = solve_stage(topology, begin, data, stage, settings)
         iterations += steps
         if not finite:

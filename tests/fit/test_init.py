@@ -72,3 +72,28 @@ def test_children_given_override_the_estimate():
     target = truth_target(SYNTHETIC, entry)
     guess = first_guess(target, frame_camera(target.image_size, target.root), children=2)
     assert guess.topology.children == 2 and guess.ratios.shape == (2,)
+
+
+@pytest.mark.parametrize("index", [1, 3])
+def test_first_guess_is_as_wide_as_the_drawn_lock(index):
+    # The bundle's full width 2 a w(t) matches the drawn lock's width across the trunk
+    # (rows of the mask: the synthetic locks hang roughly down). The inscribed radius along
+    # the skeleton's mean line read it about half as wide.
+    from model import taper
+
+    entry = manifest(SYNTHETIC)[index]
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    scale = cam.matrix[0, 0]
+    for t in (0.25, 0.4):
+        centre = cam.project(_curve_at(guess.control_points, t))[0]
+        row = target.mask[int(centre[1])]
+        w = float(taper(np.asarray([t], np.float32), 0.0, guess.exponent)[0])
+        assert 2 * guess.a * w * scale == pytest.approx(row.sum(), rel=0.12), (t, row.sum())
+    assert abs(guess.u - entry["u"]) < 0.06
+
+
+def _curve_at(control_points, t):
+    n = np.asarray(basis(np.asarray([t], np.float32), len(control_points)), np.float64)
+    return n @ control_points
