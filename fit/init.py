@@ -205,6 +205,53 @@ def taper_fit(t: np.ndarray, half_width: np.ndarray) -> tuple[float, float]:
     return best[1], best[2]
 
 
+def ratio_guess(target, camera, guide, sub_axes, u, q, default, after=(0.08, 0.14, 0.2)):
+    """`(q,)` child ratios from the drawn children's widths a little past the split.
+
+    Along the normal at `t = u + after` the mask's runs are the children; where there are
+    `q` of them, their widths in child order (child 0 most along `+L`, `β = 0`) are
+    averaged; else `default`.
+    """
+    import jax.numpy as jnp
+
+    from model import guide_frames
+
+    m = np.asarray(camera.matrix, np.float64)
+    reach = 4.0 * max(float(-np.min(target.distance)), 2.0)
+    found = []
+    for dt in after:
+        t = min(u + dt, 0.97)
+        centre, e_x, e_y, _ = (
+            np.asarray(v, np.float64)[0]
+            for v in guide_frames(
+                jnp.asarray(guide, jnp.float32),
+                jnp.asarray(sub_axes, jnp.float32),
+                jnp.asarray([t], jnp.float32),
+            )
+        )
+        c_px = centre @ m[:2, :3].T + m[:2, 3]
+        x_px = (centre + e_x) @ m[:2, :3].T + m[:2, 3] - c_px
+        x_px /= np.linalg.norm(x_px) + 1e-12
+        s = np.arange(-reach, reach + 0.25, 0.5)
+        pts = c_px[None] + s[:, None] * x_px[None]
+        vals = (
+            ndi.map_coordinates(
+                target.mask.astype(np.float32), [pts[:, 1] - 0.5, pts[:, 0] - 0.5], order=1
+            )
+            > 0.5
+        )
+        labels, n = ndi.label(vals)
+        if n != q:
+            continue
+        widths = np.asarray(ndi.sum(vals, labels, np.arange(1, n + 1)), np.float64)
+        centres = np.asarray(ndi.mean(s, labels, np.arange(1, n + 1)), np.float64)
+        found.append(widths[np.argsort(-centres)])  # child 0: most along +e_x (+L)
+    if not found:
+        return default
+    f = np.mean([w / w.sum() for w in found], axis=0)
+    return np.clip(f, 0.1, 1.0) / np.clip(f, 0.1, 1.0).sum()
+
+
 def split_parameter(t_line: np.ndarray, runs: np.ndarray, hold: int = 3) -> float | None:
     """The first `t` in (0.1, 0.97) from which the normal crosses ≥ 2 runs for `hold`
     samples in a row, or None."""
@@ -278,6 +325,8 @@ def first_guess(target: Target, camera: Camera, children: int | None = None) -> 
     )
     sub_axes = np.tile([0.0, 0.0, 1.0], (CONTROL_POINTS, 1))
     ratios = np.full(q, 1.0 / q)
+    if q > 1 and u < 0.95:
+        ratios = ratio_guess(target, camera, guide, sub_axes, u, q, ratios)
     offsets = child_offsets_toward(
         guide, sub_axes, u, ratios, 0.0, a, 0.5 * a, exponent, target, camera
     )

@@ -39,12 +39,19 @@ def test_levenberg_marquardt_improves_on_the_first_guess():
     assert fitted.iterations == 8 or not fitted.fallback
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="split drawn locks are not yet fitted to IoU 0.92: lock_001 (q=2) measured 0.86 "
-    "with the shipped stages; the children stay thinner than the drawn sub-locks",
-)
 def test_split_drawn_lock():
+    # lock_001 (q = 2): 0.86 before the first guess read the width from the covered mask
+    # and the ratios from the drawn children; 0.938 after.
     entry, guess, result = _fit(1)
     assert result.iou >= 0.92, result.iou
     assert abs(result.keyframe.u - entry["u"]) <= 0.03
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="not every split drawn lock reaches IoU 0.92 yet: lock_004 (q = 2) measured 0.853 "
+    "with the tests' stages (lock_001 0.938, lock_007 0.931)",
+)
+def test_split_drawn_lock_004():
+    entry, guess, result = _fit(4)
+    assert result.iou >= 0.92, result.iou
