@@ -124,6 +124,185 @@ def extraction_sheet(report: Report) -> None:
     report.figures["extraction_iou_median"] = float(np.median(ious))
 
 
+def _fit_set(
+    report: Report, name: str, frames: list[Path], masks: list[Path], children: int, seeds
+) -> dict:
+    """Extract (by seed), fit, preview, export and score one set of frames into `OUT/name*`."""
+    from fit.export import export_glb
+    from fit.extract import extract_lock, load_frame, read_mask
+    from fit.preview import preview, silhouettes
+    from fit.score import mean_scores, score_masks
+    from fit.sequence import fit_sequence
+
+    targets = [
+        extract_lock(load_frame(f), seed=tuple(s)) for f, s in zip(frames, seeds, strict=True)
+    ]
+    keyframes_path = report.out / f"{name}.json"
+    kf, reports = fit_sequence(targets, [str(f) for f in frames], keyframes_path, children=children)
+    overlay = preview(
+        keyframes_path,
+        frames=[str(f) for f in frames],
+        out=report.out / f"{name}_overlay",
+        mode="overlay",
+    )
+    gif = preview(keyframes_path, out=report.out / f"{name}.gif")
+    export_glb(kf, report.out / f"{name}.glb")
+    scores = [
+        score_masks(fitted, read_mask(m)) for fitted, m in zip(silhouettes(kf), masks, strict=True)
+    ]
+    return {
+        "reports": reports,
+        "scores": scores,
+        "mean": mean_scores(scores),
+        "overlay": overlay,
+        "gif": gif,
+    }
+
+
+def _scores_table(rows: list[tuple[str, object, object]]) -> str:
+    head = "<tr><th>frame</th><th>IoU vs drawn mask</th><th>boundary F (2 px)</th><th>chamfer px</th><th>Hausdorff95 px</th><th>fit IoU</th><th>iterations</th><th>seconds</th></tr>"
+    body = "".join(
+        f"<tr><td>{html.escape(label)}</td><td>{s.iou:.3f}</td><td>{s.boundary_f:.3f}</td>"
+        f"<td>{s.chamfer_px:.2f}</td><td>{s.hausdorff95_px:.2f}</td><td>{r.iou:.3f}</td>"
+        f"<td>{r.iterations}</td><td>{r.seconds:.1f}</td></tr>"
+        for label, s, r in rows
+    )
+    return f"<table>{head}{body}</table>"
+
+
+def _sheets(result: dict, out: Path) -> str:
+    """The overlay sheets of one fitted set as <img> tags (paths relative to `out`)."""
+    folder = Path(result["overlay"]["out"])
+    return "".join(f"<img src='{folder.name}/{p.name}'>" for p in sorted(folder.glob("*.png")))
+
+
+def fit_sequence_step(report: Report) -> None:
+    """Step 3a: the shipped sequence, extracted by seed and fitted frame by frame."""
+    folder = DATA / "sequences" / "swing_a"
+    manifest = json.loads((folder / "manifest.json").read_text())
+    entries = manifest["frames"]
+    frames = [folder / e["file"] for e in entries]
+    result = _fit_set(
+        report,
+        "sequence",
+        frames,
+        [folder / e["mask"] for e in entries],
+        entries[0]["k_topology"],
+        [e["seed_xy"] for e in entries],
+    )
+    rows = [
+        (f.name, s, r) for f, s, r in zip(frames, result["scores"], result["reports"], strict=True)
+    ]
+    mean = result["mean"]
+    report.add(
+        "A sequence: a lock swings, splits and closes (data/sequences/swing_a)",
+        f"<p>Each frame's lock extracted from its seed pixel, fitted warm-started from the previous frame "
+        f"(q = {entries[0]['k_topology']}), written to <a href='sequence.json'>sequence.json</a>; "
+        f"<a href='sequence.glb'>sequence.glb</a> plays it in Blender. Mean IoU against the drawn masks "
+        f"{mean['iou']:.3f}.</p><img src='sequence.gif'>"
+        + _scores_table(rows)
+        + "<p>Drawn frame | fit | the fit's contour over the drawing:</p>"
+        + _sheets(result, report.out),
+    )
+    report.figures["sequence_iou_mean"] = mean["iou"]
+    report.figures["sequence_iou_min"] = float(min(s.iou for s in result["scores"]))
+
+
+def fit_frames_step(report: Report) -> None:
+    """Step 3b: single drawn frames of the synthetic set (three children, one compile)."""
+    manifest = json.loads((DATA / "synthetic" / "manifest.json").read_text())
+    entries = [e for e in manifest["frames"] if e["k"] == 3][:3]
+    rows, sheets = [], []
+    for e in entries:
+        name = Path(e["file"]).stem
+        result = _fit_set(
+            report,
+            name,
+            [DATA / "synthetic" / e["file"]],
+            [DATA / "synthetic" / e["mask"]],
+            3,
+            [e["seed_xy"]],
+        )
+        rows.append((e["file"], result["scores"][0], result["reports"][0]))
+        sheets.append(_sheets(result, report.out))
+    report.add(
+        "Single drawn frames (data/synthetic, three children)",
+        _scores_table(rows) + "".join(sheets),
+    )
+    report.figures["frames_iou_mean"] = float(np.mean([s.iou for _, s, _ in rows]))
+
+
+def fit_real_step(report: Report) -> None:
+    """Step 3c: a real drawing's two key frames (line art only), downscaled to 256 px."""
+    import cv2
+
+    from fit.extract import load_frame, read_mask
+    from fit.preview import png_bytes
+
+    manifest = json.loads((DATA / "real" / "manifest.json").read_text())
+    entries = [e for e in manifest["frames"] if e["file"].startswith("jostc-ponytail")]
+    small = report.out / "real_input"
+    small.mkdir(exist_ok=True)
+    frames, masks, seeds = [], [], []
+    for e in entries:
+        frame = load_frame(DATA / "real" / e["file"])
+        h, w = frame.rgb.shape[:2]
+        scale = 256 / max(h, w)
+        size = (round(w * scale), round(h * scale))
+        rgb = cv2.resize(frame.rgb, size, interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(
+            read_mask(DATA / "real" / e["mask"]).astype(np.uint8) * 255,
+            size,
+            interpolation=cv2.INTER_AREA,
+        )
+        atomic_write_bytes(small / e["file"], png_bytes(rgb))
+        atomic_write_bytes(
+            small / e["mask"], png_bytes(np.where(mask >= 128, 255, 0).astype(np.uint8))
+        )
+        frames.append(small / e["file"])
+        masks.append(small / e["mask"])
+        seeds.append([v * scale for v in e["seed_xy"]])
+    result = _fit_set(report, "real", frames, masks, None, seeds)
+    rows = [
+        (f.name, s, r) for f, s, r in zip(frames, result["scores"], result["reports"], strict=True)
+    ]
+    report.add(
+        "A real drawing: the side ponytail's two key frames (data/real, line art only)",
+        _scores_table(rows) + _sheets(result, report.out),
+    )
+    report.figures["real_iou_mean"] = result["mean"]["iou"]
+
+
+def loss_plot_step(report: Report) -> None:
+    """Step 3d: the loss per iteration of one frame's first stage."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fit.extract import extract_lock, load_frame
+    from fit.history import loss_history
+    from fit.init import frame_camera
+
+    folder = DATA / "sequences" / "swing_a"
+    entry = json.loads((folder / "manifest.json").read_text())["frames"][3]
+    target = extract_lock(load_frame(folder / entry["file"]), seed=tuple(entry["seed_xy"]))
+    losses = loss_history(target, frame_camera(target.image_size, target.root), entry["k_topology"])
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=100)
+    ax.semilogy(np.arange(len(losses)), losses)
+    ax.set_xlabel("BFGS iteration (first stage: 128², σ = 0.5 px²)")
+    ax.set_ylabel("loss")
+    ax.set_title(f"{folder.name}/{entry['file']}: loss per iteration")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(report.out / "loss.png")
+    plt.close(fig)
+    report.add(
+        "Convergence",
+        f"<p>Loss per iteration, from the first guess ({losses[0]:.4f} → {losses[-1]:.4f} in {len(losses) - 1} iterations).</p><img src='loss.png'>",
+    )
+
+
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
@@ -163,4 +342,11 @@ def run_demo(out: str | Path, steps=None) -> Report:
     return report
 
 
-DEFAULT_STEPS = [thesis_gallery, extraction_sheet]
+DEFAULT_STEPS = [
+    thesis_gallery,
+    extraction_sheet,
+    fit_sequence_step,
+    fit_frames_step,
+    fit_real_step,
+    loss_plot_step,
+]
