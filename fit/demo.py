@@ -249,12 +249,17 @@ def fit_real_step(report: Report) -> None:
         h, w = frame.rgb.shape[:2]
         scale = 256 / max(h, w)
         size = (round(w * scale), round(h * scale))
+        # Padded to 256² (white, as the paper): the fit then reuses the compiled solver of
+        # the synthetic frames instead of compiling one for another frame size.
+        pad = ((0, 256 - size[1]), (0, 256 - size[0]))
         rgb = cv2.resize(frame.rgb, size, interpolation=cv2.INTER_AREA)
+        rgb = np.pad(rgb, pad + ((0, 0),), constant_values=255)
         mask = cv2.resize(
             read_mask(DATA / "real" / e["mask"]).astype(np.uint8) * 255,
             size,
             interpolation=cv2.INTER_AREA,
         )
+        mask = np.pad(mask, pad)
         atomic_write_bytes(small / e["file"], png_bytes(rgb))
         atomic_write_bytes(
             small / e["mask"], png_bytes(np.where(mask >= 128, 255, 0).astype(np.uint8))
@@ -262,7 +267,7 @@ def fit_real_step(report: Report) -> None:
         frames.append(small / e["file"])
         masks.append(small / e["mask"])
         seeds.append([v * scale for v in e["seed_xy"]])
-    result = _fit_set(report, "real", frames, masks, None, seeds)
+    result = _fit_set(report, "real", frames, masks, 3, seeds)
     rows = [
         (f.name, s, r) for f, s, r in zip(frames, result["scores"], result["reports"], strict=True)
     ]
@@ -335,8 +340,12 @@ def run_demo(out: str | Path, steps=None) -> Report:
     report = Report(out)
     steps = steps or DEFAULT_STEPS
     start = time.perf_counter()
+    seconds = {}
     for step in tqdm(steps, desc="demo", unit="step", disable=None):
+        begin = time.perf_counter()
         step(report)
+        seconds[step.__name__] = round(time.perf_counter() - begin, 1)
+    report.figures["step_seconds"] = seconds
     report.figures["seconds"] = time.perf_counter() - start
     report.figures["index"] = str(write_index(report, report.figures["seconds"]))
     return report
