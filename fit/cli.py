@@ -72,34 +72,170 @@ def spread_variadic_options(argv: list[str]) -> list[str]:
 
 
 @app.command()
-def export(
-    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
-    out: str = typer.Option(..., "--out", help="FILE.glb, or a folder with --format obj"),
-    format: str = typer.Option(
-        "glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"
+def extract(
+    frame: str = typer.Argument(..., help="the drawn frame (PNG, JPEG, WebP; RGB, RGBA or grey)"),
+    seed: str | None = typer.Option(None, "--seed", help="X,Y: a pixel inside the lock"),
+    color: str | None = typer.Option(
+        None, "--color", help="#rrggbb or R,G,B: the lock's fill colour, instead of --seed"
     ),
-    fps: float | None = typer.Option(
-        None, "--fps", help="bake rate for glb (default: the file's fps)"
+    mask: str | None = typer.Option(
+        None, "--mask", help="a mask you painted (lock white), instead of --seed"
+    ),
+    root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
+    out: str | None = typer.Option(None, "--out", help="write the mask here (8-bit PNG, 0/255)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
+    from fit.extract import extract_lock, load_frame, read_mask, save_mask
+
+    chosen = [v for v in (seed, color, mask) if v is not None]
+    if len(chosen) != 1:
+        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
+    image = load_frame(frame)
+    root_xy = parse_xy(root, "--root") if root is not None else None
+    if seed is not None:
+        target = extract_lock(image, seed=parse_xy(seed, "--seed"), root=root_xy)
+    elif color is not None:
+        target = extract_lock(image, color=color, root=root_xy)
+    else:
+        target = extract_lock(image, mask=read_mask(mask), root=root_xy)
+    if out is not None:
+        save_mask(out, target.mask)
+    if json_out:
+        emit_json(target.as_json())
+    else:
+        h, w = target.image_size
+        typer.echo(
+            f"{frame}: lock of {target.area} px in {w}x{h}, root "
+            f"({target.root[0]:.1f}, {target.root[1]:.1f}), {len(target.tips)} tip(s), "
+            f"{target.children} child(ren)" + (f"; mask written to {out}" if out else "")
+        )
+
+
+@app.command()
+def fit(
+    frames: list[str] = typer.Argument(..., help="the drawn frames, in order (one keyframe each)"),
+    seed: str | None = typer.Option(
+        None, "--seed", help="X,Y: the lock under this pixel, every frame"
+    ),
+    masks: list[str] | None = typer.Option(
+        None,
+        "--masks",
+        help="the lock's masks, one per frame (8-bit, lock white), instead of --seed",
+    ),
+    root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
+    children: str | None = typer.Option(
+        None,
+        "--children",
+        help="N, or auto (the estimate and its neighbours, best by a penalised score)",
+    ),
+    init: str | None = typer.Option(
+        None, "--init", help="keyframe file to start from (its camera, topology, shape)"
+    ),
+    out: str = typer.Option("keyframes.json", "--out", help="the keyframe file to write"),
+    resume: bool = typer.Option(
+        False, "--resume", help="continue after the keyframes already in --out"
+    ),
+    solver: str = typer.Option(
+        "bfgs", "--solver", help="bfgs (scalar loss) or lm (Levenberg–Marquardt)"
     ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
-    """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
-    from fit.export import export_glb, export_obj
-    from fit.formats import load_keyframes
+    """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
+    import dataclasses
+    from pathlib import Path
 
-    if fps is not None and fps <= 0:
-        raise HairfitError(f"--fps must be positive, got {fps}")
-    kf = load_keyframes(keyframes)
-    if format == "obj":
-        paths = [str(p) for p in export_obj(kf, out)]
-    elif format == "glb":
-        paths = [str(export_glb(kf, out, fps))]
-    else:
-        raise HairfitError(f"--format must be glb or obj, got {format!r}")
+    from tqdm import tqdm
+
+    from fit import solve
+    from fit.extract import extract_lock, load_frame, read_mask
+    from fit.formats import load_keyframes
+    from fit.init import frame_camera
+    from fit.sequence import choose_children, estimate_children, fit_sequence
+
+    if masks and seed is not None:
+        raise HairfitError("give either --masks or --seed, not both")
+    if not masks and seed is None:
+        raise HairfitError("give --seed X,Y (a pixel inside the lock) or --masks MASK...")
+    if masks and len(masks) != len(frames):
+        raise HairfitError(f"--masks: {len(masks)} mask(s) for {len(frames)} frame(s)")
+    if solver not in ("bfgs", "lm"):
+        raise HairfitError(f"--solver must be bfgs or lm, got {solver!r}")
+    q: int | str | None = None
+    if children is not None:
+        if children == "auto":
+            q = "auto"
+        else:
+            try:
+                q = int(children)
+            except ValueError:
+                raise HairfitError(
+                    f"--children takes a number ≥ 1 or auto, got {children!r}"
+                ) from None
+            if q < 1:
+                raise HairfitError(f"--children must be ≥ 1, got {q}")
+    root_xy = parse_xy(root, "--root") if root is not None else None
+    seed_xy = parse_xy(seed, "--seed") if seed is not None else None
+    targets = []
+    for k, name in enumerate(frames):
+        image = load_frame(name)
+        if masks:
+            target = extract_lock(image, mask=read_mask(masks[k]), root=root_xy)
+        else:
+            target = extract_lock(image, seed=seed_xy, root=root_xy)
+        targets.append(target)
+    init_kf = load_keyframes(init) if init is not None else None
+    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver)
+    scores = None
+    if q == "auto":
+        estimate = estimate_children(targets)
+        probe = max(range(len(targets)), key=lambda k: (targets[k].children, -k))
+        camera = init_kf.camera if init_kf else frame_camera(targets[0].image_size, targets[0].root)
+        quick = dataclasses.replace(settings, stages=settings.stages[:2])
+        q, scores = choose_children(
+            targets[probe], camera, [estimate - 1, estimate, estimate + 1], quick
+        )
+    bar = tqdm(total=len(frames), desc="fit", unit="frame", file=sys.stderr, disable=None)
+
+    def on_frame(report):
+        bar.update(1)
+        bar.set_postfix_str(f"{Path(report.frame).name} IoU {report.iou:.3f}")
+
+    try:
+        kf, reports = fit_sequence(
+            targets,
+            list(frames),
+            out,
+            children=q,
+            init=init_kf,
+            resume=resume,
+            settings=settings,
+            on_frame=on_frame,
+        )
+    finally:
+        bar.close()
+    bundle = kf.bundles[0]
+    for r in reports:
+        if r.fallback:
+            typer.echo(f"hairfit: {r.frame}: {r.message}", err=True)
     if json_out:
-        emit_json({"files": paths})
+        obj = {
+            "out": out,
+            "children": bundle.topology.children,
+            "frames": [r.as_dict() for r in reports],
+        }
+        if scores is not None:
+            obj["children_scores"] = {str(k): round(v, 5) for k, v in scores.items()}
+        emit_json(obj)
     else:
-        typer.echo(f"wrote {len(paths)} file(s): {paths[0]}{' …' if len(paths) > 1 else ''}")
+        for r in reports:
+            typer.echo(
+                f"{r.frame}: IoU {r.iou:.4f}, loss {r.loss:.4g}, {r.iterations} iterations, "
+                f"{r.seconds:.1f} s" + (f" ({r.message})" if r.fallback else "")
+            )
+        typer.echo(
+            f"wrote {len(bundle.keyframes)} keyframe(s), q = {bundle.topology.children}, to {out}"
+        )
 
 
 @app.command()
@@ -191,44 +327,34 @@ def preview(
 
 
 @app.command()
-def extract(
-    frame: str = typer.Argument(..., help="the drawn frame (PNG, JPEG, WebP; RGB, RGBA or grey)"),
-    seed: str | None = typer.Option(None, "--seed", help="X,Y: a pixel inside the lock"),
-    color: str | None = typer.Option(
-        None, "--color", help="#rrggbb or R,G,B: the lock's fill colour, instead of --seed"
+def export(
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    out: str = typer.Option(..., "--out", help="FILE.glb, or a folder with --format obj"),
+    format: str = typer.Option(
+        "glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"
     ),
-    mask: str | None = typer.Option(
-        None, "--mask", help="a mask you painted (lock white), instead of --seed"
+    fps: float | None = typer.Option(
+        None, "--fps", help="bake rate for glb (default: the file's fps)"
     ),
-    root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
-    out: str | None = typer.Option(None, "--out", help="write the mask here (8-bit PNG, 0/255)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
-    """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
-    from fit.extract import extract_lock, load_frame, read_mask, save_mask
+    """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
+    from fit.export import export_glb, export_obj
+    from fit.formats import load_keyframes
 
-    chosen = [v for v in (seed, color, mask) if v is not None]
-    if len(chosen) != 1:
-        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
-    image = load_frame(frame)
-    root_xy = parse_xy(root, "--root") if root is not None else None
-    if seed is not None:
-        target = extract_lock(image, seed=parse_xy(seed, "--seed"), root=root_xy)
-    elif color is not None:
-        target = extract_lock(image, color=color, root=root_xy)
+    if fps is not None and fps <= 0:
+        raise HairfitError(f"--fps must be positive, got {fps}")
+    kf = load_keyframes(keyframes)
+    if format == "obj":
+        paths = [str(p) for p in export_obj(kf, out)]
+    elif format == "glb":
+        paths = [str(export_glb(kf, out, fps))]
     else:
-        target = extract_lock(image, mask=read_mask(mask), root=root_xy)
-    if out is not None:
-        save_mask(out, target.mask)
+        raise HairfitError(f"--format must be glb or obj, got {format!r}")
     if json_out:
-        emit_json(target.as_json())
+        emit_json({"files": paths})
     else:
-        h, w = target.image_size
-        typer.echo(
-            f"{frame}: lock of {target.area} px in {w}x{h}, root "
-            f"({target.root[0]:.1f}, {target.root[1]:.1f}), {len(target.tips)} tip(s), "
-            f"{target.children} child(ren)" + (f"; mask written to {out}" if out else "")
-        )
+        typer.echo(f"wrote {len(paths)} file(s): {paths[0]}{' …' if len(paths) > 1 else ''}")
 
 
 @app.command()
@@ -244,114 +370,6 @@ def demo(
         emit_json(report.figures)
     else:
         typer.echo(f"report: {report.figures['index']}  (open it in a browser)")
-
-
-@app.command()
-def fit(
-    frames: list[str] = typer.Argument(..., help="the drawn frames, in order (one keyframe each)"),
-    seed: str | None = typer.Option(None, "--seed", help="X,Y: the lock under this pixel, every frame"),
-    masks: list[str] | None = typer.Option(
-        None, "--masks", help="the lock's masks, one per frame (8-bit, lock white), instead of --seed"
-    ),
-    root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
-    children: str | None = typer.Option(
-        None, "--children", help="N, or auto (the estimate and its neighbours, best by a penalised score)"
-    ),
-    init: str | None = typer.Option(None, "--init", help="keyframe file to start from (its camera, topology, shape)"),
-    out: str = typer.Option("keyframes.json", "--out", help="the keyframe file to write"),
-    resume: bool = typer.Option(False, "--resume", help="continue after the keyframes already in --out"),
-    solver: str = typer.Option("bfgs", "--solver", help="bfgs (scalar loss) or lm (Levenberg–Marquardt)"),
-    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
-) -> None:
-    """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
-    import dataclasses
-    from pathlib import Path
-
-    from tqdm import tqdm
-
-    from fit import solve
-    from fit.extract import extract_lock, load_frame, read_mask
-    from fit.formats import load_keyframes
-    from fit.init import frame_camera
-    from fit.sequence import choose_children, estimate_children, fit_sequence
-
-    if masks and seed is not None:
-        raise HairfitError("give either --masks or --seed, not both")
-    if not masks and seed is None:
-        raise HairfitError("give --seed X,Y (a pixel inside the lock) or --masks MASK...")
-    if masks and len(masks) != len(frames):
-        raise HairfitError(f"--masks: {len(masks)} mask(s) for {len(frames)} frame(s)")
-    if solver not in ("bfgs", "lm"):
-        raise HairfitError(f"--solver must be bfgs or lm, got {solver!r}")
-    q: int | str | None = None
-    if children is not None:
-        if children == "auto":
-            q = "auto"
-        else:
-            try:
-                q = int(children)
-            except ValueError:
-                raise HairfitError(f"--children takes a number ≥ 1 or auto, got {children!r}") from None
-            if q < 1:
-                raise HairfitError(f"--children must be ≥ 1, got {q}")
-    root_xy = parse_xy(root, "--root") if root is not None else None
-    seed_xy = parse_xy(seed, "--seed") if seed is not None else None
-    targets = []
-    for k, name in enumerate(frames):
-        image = load_frame(name)
-        if masks:
-            target = extract_lock(image, mask=read_mask(masks[k]), root=root_xy)
-        else:
-            target = extract_lock(image, seed=seed_xy, root=root_xy)
-        targets.append(target)
-    init_kf = load_keyframes(init) if init is not None else None
-    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver)
-    scores = None
-    if q == "auto":
-        estimate = estimate_children(targets)
-        probe = max(range(len(targets)), key=lambda k: (targets[k].children, -k))
-        camera = init_kf.camera if init_kf else frame_camera(targets[0].image_size, targets[0].root)
-        quick = dataclasses.replace(settings, stages=settings.stages[:2])
-        q, scores = choose_children(targets[probe], camera, [estimate - 1, estimate, estimate + 1], quick)
-    bar = tqdm(total=len(frames), desc="fit", unit="frame", file=sys.stderr, disable=None)
-
-    def on_frame(report):
-        bar.update(1)
-        bar.set_postfix_str(f"{Path(report.frame).name} IoU {report.iou:.3f}")
-
-    try:
-        kf, reports = fit_sequence(
-            targets,
-            list(frames),
-            out,
-            children=q,
-            init=init_kf,
-            resume=resume,
-            settings=settings,
-            on_frame=on_frame,
-        )
-    finally:
-        bar.close()
-    bundle = kf.bundles[0]
-    for r in reports:
-        if r.fallback:
-            typer.echo(f"hairfit: {r.frame}: {r.message}", err=True)
-    if json_out:
-        obj = {
-            "out": out,
-            "children": bundle.topology.children,
-            "frames": [r.as_dict() for r in reports],
-        }
-        if scores is not None:
-            obj["children_scores"] = {str(k): round(v, 5) for k, v in scores.items()}
-        emit_json(obj)
-    else:
-        for r in reports:
-            typer.echo(
-                f"{r.frame}: IoU {r.iou:.4f}, loss {r.loss:.4g}, {r.iterations} iterations, "
-                f"{r.seconds:.1f} s" + (f" ({r.message})" if r.fallback else "")
-            )
-        typer.echo(f"wrote {len(bundle.keyframes)} keyframe(s), q = {bundle.topology.children}, to {out}")
 
 
 @app.command()
