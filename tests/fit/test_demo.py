@@ -1,0 +1,19 @@
+"""The demo's report: its light steps run, and every file the page links to exists.
+(The fitting steps run in the notebooks' tests and in `hairfit demo` itself.)"""
+
+import re
+
+from fit.demo import extraction_sheet, run_demo, thesis_gallery
+
+
+def test_demo_report_links_only_files_it_wrote(tmp_path):
+    report = run_demo(tmp_path, steps=[thesis_gallery, extraction_sheet])
+    page = (tmp_path / "index.html").read_text()
+    assert "<h2>The thesis' configurations" in page and "<h2>Extraction of drawn locks" in page
+    links = re.findall(r"(?:src|href)='([^']+)'", page)
+    assert len(links) >= 2 + 2 * 8
+    for link in links:
+        assert (tmp_path / link).is_file(), link
+    assert report.figures["thesis_configurations"] == 8
+    assert report.figures["extraction_iou_median"] > 0.95
+    assert set(report.figures["step_seconds"]) == {"thesis_gallery", "extraction_sheet"}
