@@ -28,7 +28,9 @@ def test_unsplit_drawn_lock_bfgs():
 
 
 def test_levenberg_marquardt_improves_on_the_first_guess():
-    lm = dataclasses.replace(SMALL, solver="lm", stages=SMALL.stages[:1])
+    # The sharp stage: with the first guess now as wide as the drawing, the blurry σ = 0.5
+    # stage lowers its own loss but not the near-hard IoU (0.918 → 0.888 in 8 LM steps).
+    lm = dataclasses.replace(SMALL, solver="lm", stages=SMALL.stages[1:2])
     entry, guess, result = _fit(
         0, dataclasses.replace(lm, stages=(dataclasses.replace(lm.stages[0], steps=0),))
     )
