@@ -28,6 +28,11 @@ PARAMETERS = {
 }
 
 
+def small_bundle(**kwargs):
+    """A float64 bundle with few rings: the checks are per parameter, not per ring."""
+    return make_bundle(dtype=jnp.float64, rings=6, child_rings=6, **kwargs)
+
+
 @functools.cache
 def compiled(topology):
     """One jitted scalar and gradient per topology, shared by every check (compiles are slow)."""
@@ -73,7 +78,7 @@ def check(bundle, name, direction_seed=0, side="central"):
 
 @pytest.mark.parametrize("name", list(PARAMETERS))
 def test_gradient_matches_finite_differences(name, x64):
-    bundle = make_bundle(
+    bundle = small_bundle(
         q=3,
         u=0.45,
         beta=0.3,
@@ -81,9 +86,6 @@ def test_gradient_matches_finite_differences(name, x64):
         offsets=np.full((3, 4, 3), 0.02),
         peak=0.2,
         exponent=0.8,
-        dtype=jnp.float64,
-        rings=6,
-        child_rings=6,
     )
     check(bundle, name)
 
@@ -92,9 +94,7 @@ def test_gradient_matches_finite_differences(name, x64):
 @pytest.mark.parametrize("name", ["u", "beta", "ratios", "control_points"])
 def test_gradient_near_the_ends_of_u(u, name, x64):
     check(
-        make_bundle(
-            q=2, u=u, ratios=[0.6, 0.4], beta=0.4, dtype=jnp.float64, rings=6, child_rings=6
-        ),
+        small_bundle(q=2, u=u, ratios=[0.6, 0.4], beta=0.4),
         name,
     )
 
@@ -103,9 +103,7 @@ def test_gradient_near_the_ends_of_u(u, name, x64):
 @pytest.mark.parametrize("name", ["beta", "ratios", "u"])
 def test_gradient_at_right_angles_of_beta(beta, name, x64):
     check(
-        make_bundle(
-            q=3, beta=beta, ratios=[0.45, 0.35, 0.2], dtype=jnp.float64, rings=6, child_rings=6
-        ),
+        small_bundle(q=3, beta=beta, ratios=[0.45, 0.35, 0.2]),
         name,
     )
 
@@ -114,16 +112,7 @@ def test_gradient_at_right_angles_of_beta(beta, name, x64):
 def test_gradient_at_tips_of_zero_width(name, x64):
     # m = 0.3, v = 0.5: w = 0 at both ends, where x^v has an infinite slope.
     check(
-        make_bundle(
-            q=2,
-            peak=0.3,
-            exponent=0.5,
-            ratios=[0.5, 0.5],
-            beta=0.2,
-            dtype=jnp.float64,
-            rings=6,
-            child_rings=6,
-        ),
+        small_bundle(q=2, peak=0.3, exponent=0.5, ratios=[0.5, 0.5], beta=0.2),
         name,
     )
 
@@ -132,30 +121,12 @@ def test_gradient_at_peak_zero_and_one(x64):
     """w(t) of eq 2.5 jumps at the end ring as m leaves 0 (or 1) into [0, 1] when v > 0,
     so the derivative is the one-sided one from the continuous side, outside [0, 1]."""
     check(
-        make_bundle(
-            q=2,
-            peak=0.0,
-            exponent=0.6,
-            ratios=[0.5, 0.5],
-            beta=0.2,
-            dtype=jnp.float64,
-            rings=6,
-            child_rings=6,
-        ),
+        small_bundle(q=2, peak=0.0, exponent=0.6, ratios=[0.5, 0.5], beta=0.2),
         "peak",
         side="below",
     )
     check(
-        make_bundle(
-            q=2,
-            peak=1.0,
-            exponent=0.6,
-            ratios=[0.5, 0.5],
-            beta=0.2,
-            dtype=jnp.float64,
-            rings=6,
-            child_rings=6,
-        ),
+        small_bundle(q=2, peak=1.0, exponent=0.6, ratios=[0.5, 0.5], beta=0.2),
         "peak",
         side="above",
     )
@@ -163,9 +134,7 @@ def test_gradient_at_peak_zero_and_one(x64):
 
 def test_gradient_finite_for_coincident_control_points(x64):
     guide = [[0, 0, 0], [0, 0, 0], [0, -0.5, 0], [0, -1, 0]]
-    bundle = make_bundle(
-        q=2, guide=guide, ratios=[0.5, 0.5], dtype=jnp.float64, rings=6, child_rings=6
-    )
+    bundle = small_bundle(q=2, guide=guide, ratios=[0.5, 0.5])
     for name in ("control_points", "u", "beta"):
         topology, shape, pose = bundle
         weights = jnp.ones((vertex_count(topology), 3))
