@@ -58,6 +58,7 @@ class Chord:
     exactly where a fit starts; the ellipse's chord is smooth in `β`.
 
     Attributes (all untapered, local `(x, z)`):
+        a, b: the section's semi-axes.
         axis: split direction `L = (cos β, sin β)`.
         normal: `L⊥ = (−sin β, cos β)`.
         half: `h∥ = |Q0|`; `half_normal`: `h⊥ = |V|`.
