@@ -9,7 +9,10 @@ from fit.demo import extraction_sheet, run_demo, thesis_gallery
 def test_demo_report_links_only_files_it_wrote(tmp_path):
     report = run_demo(tmp_path, steps=[thesis_gallery, extraction_sheet])
     page = (tmp_path / "index.html").read_text()
-    assert "configurations (fig 3.1, 3.2)</h2>" in page and "<h2>Extraction of drawn locks</h2>" in page
+    assert (
+        "configurations (fig 3.1, 3.2)</h2>" in page
+        and "<h2>Extraction of drawn locks</h2>" in page
+    )
     links = re.findall(r"(?:src|href)='([^']+)'", page)
     assert len(links) >= 2 + 2 * 8
     for link in links:
