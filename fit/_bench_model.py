@@ -6,6 +6,7 @@ c-1). Parameter sets vary `u`, `β` and the ratios so nothing is constant-folded
 
 from __future__ import annotations
 
+import functools
 import time
 
 import jax
@@ -13,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fit.bench import median_seconds
-from model import Pose, Shape, Topology, build_mesh, mesh_faces
+from model import Pose, Shape, Topology, build_mesh, mesh_faces, mesh_function
 
 BATCH = 1024
 
@@ -43,25 +44,20 @@ def _batch(pose: Pose, count: int) -> Pose:
 
 def bench_model() -> dict:
     topology, shape, pose = _bundle()
-    single = jax.jit(build_mesh, static_argnums=0)
+    single = mesh_function(topology)
     start = time.perf_counter()
-    single(topology, shape, pose).block_until_ready()
+    single(shape, pose).block_until_ready()
     compile_s = time.perf_counter() - start
-    single_s = median_seconds(
-        lambda: single(topology, shape, pose).block_until_ready(), repeats=2000
-    )
+    single_s = median_seconds(lambda: single(shape, pose).block_until_ready(), repeats=2000)
 
-    batched = jax.jit(jax.vmap(build_mesh, in_axes=(None, None, 0)), static_argnums=0)
+    batched = jax.jit(jax.vmap(functools.partial(build_mesh, topology), in_axes=(None, 0)))
     poses = _batch(pose, BATCH)
-    batched(topology, shape, poses).block_until_ready()
-    batch_s = median_seconds(
-        lambda: batched(topology, shape, poses).block_until_ready(), repeats=30
-    )
-    vertices = int(single(topology, shape, pose).shape[0])
+    batched(shape, poses).block_until_ready()
+    batch_s = median_seconds(lambda: batched(shape, poses).block_until_ready(), repeats=30)
     return {
         "mesh_single_us": single_s * 1e6,
         "mesh_batched_per_s": BATCH / batch_s,
-        "vertices": vertices,
+        "vertices": int(single(shape, pose).shape[0]),
         "faces": int(mesh_faces(topology).shape[0]),
         "compile_s": compile_s,
     }

@@ -387,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning input errors into one line and exit code 2."""
     try:
         args = sys.argv[1:] if argv is None else list(argv)
-        app(args=spread_variadic_options(args), standalone_mode=False)
+        app(args=spread_variadic_options(args), prog_name="hairfit", standalone_mode=False)
     except (HairfitError, ValueError) as error:
         typer.echo(f"hairfit: error: {error}", err=True)
         return 2
@@ -397,13 +397,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         typer.echo("hairfit: interrupted; finished work was kept", err=True)
         return 130
-    except Exception as error:  # click's usage errors carry their own exit code
-        import click
-
-        if isinstance(error, click.exceptions.ClickException):
+    except typer.Exit as done:
+        return done.exit_code
+    except Exception as error:
+        # Usage errors (unknown option, missing argument) come from the click that typer
+        # carries; they print themselves and carry their exit code.
+        if hasattr(error, "show") and hasattr(error, "exit_code"):
             error.show()
-            return error.exit_code
-        if isinstance(error, click.exceptions.Exit):
             return error.exit_code
         raise
     return 0

@@ -15,7 +15,7 @@ from model._camera import (
 )
 from model._frames import guide_frames
 from model._keyframes import interpolate_pose, stack_poses
-from model._mesh import build_mesh, mesh_faces, taper, vertex_count, vertex_normals
+from model._mesh import build_mesh, mesh_faces, mesh_function, taper, vertex_count, vertex_normals
 from model._raster import (
     SilhouetteResult,
     SilhouetteSettings,
@@ -47,6 +47,7 @@ __all__ = [
     "guide_frames",
     "interpolate_pose",
     "mesh_faces",
+    "mesh_function",
     "pairs_needed",
     "project",
     "section_polygon",

@@ -188,6 +188,16 @@ def _faces(topology: Topology) -> np.ndarray:
     return array
 
 
+@functools.cache
+def mesh_function(topology: Topology):
+    """The jitted `(shape, pose) -> vertices` of `topology` (one per topology, cached).
+
+    Closing over the topology instead of passing it as a static argument saves hashing it
+    on every call, which is a measurable part of a ~100 µs call.
+    """
+    return jax.jit(functools.partial(build_mesh, topology))
+
+
 def mesh_faces(topology: Topology) -> np.ndarray:
     """The constant face array `(F, 3)` (int32, read-only) of every mesh with `topology`."""
     return _faces(topology)
