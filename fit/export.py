@@ -17,20 +17,17 @@ import numpy as np
 import pygltflib as gl
 
 from fit._io import HairfitError, atomic_write_bytes, atomic_write_text
+from fit._toon import area_weighted_normals
 from fit.animation import BundleMesh, frame_range, meshes_at
 from fit.formats import KeyframeFile
 
 
 def _normals(mesh: BundleMesh) -> np.ndarray:
-    v, f = mesh.vertices.astype(np.float64), mesh.faces
-    face_normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    summed = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(summed, f[:, k], face_normal)
-    norm = np.linalg.norm(summed, axis=1, keepdims=True)
-    return np.where(norm > 0, summed / np.where(norm > 0, norm, 1), [0.0, 1.0, 0.0]).astype(
-        np.float32
-    )
+    """Unit vertex normals for the file: glTF wants unit NORMALs, so a vertex with no
+    non-degenerate face (a child collapsed at u = 1) gets +y instead of zero."""
+    normals = area_weighted_normals(mesh.vertices, mesh.faces)
+    normals[np.linalg.norm(normals, axis=1) == 0] = (0.0, 1.0, 0.0)
+    return normals.astype(np.float32)
 
 
 def export_obj(keyframes: KeyframeFile, out_dir: str | Path) -> list[Path]:
