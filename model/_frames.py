@@ -15,89 +15,112 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from model import _bspline
+from model._stages import materialise
 
 _TINY = 1e-20
 
-
-# Small fixed-size contractions written out: on CPU, XLA runs these as one fused elementwise
-# kernel, where a batched matmul or reduction over an axis of 3 or 4 is a kernel of its own.
-def dot3(a, b):
-    """`Σ a_i b_i` over the last axis (size 3), keeping it as size 1."""
-    return a[..., 0:1] * b[..., 0:1] + a[..., 1:2] * b[..., 1:2] + a[..., 2:3] * b[..., 2:3]
-
-
-def cross3(a, b):
-    """`a × b` over the last axis."""
-    ax, ay, az = a[..., 0:1], a[..., 1:2], a[..., 2:3]
-    bx, by, bz = b[..., 0:1], b[..., 1:2], b[..., 2:3]
-    return jnp.concatenate([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+# Vectors inside the frame computation are kept as their three component arrays. Normalising
+# an `(n, 3)` array broadcasts each row's norm over the row, and XLA:CPU does not fuse an
+# expensive op (the reciprocal square root) through a broadcast: every norm became a kernel
+# of its own. With components, each stage below (`materialise`) is one kernel.
+Components = tuple[Float[Array, "*n"], Float[Array, "*n"], Float[Array, "*n"]]
 
 
-def combine(weights, points):
-    """`weights @ points` for `(n, c)` weights and `(c, 3)` points, as a sum of `c` terms."""
-    total = weights[:, 0:1] * points[0]
-    for k in range(1, points.shape[0]):
-        total = total + weights[:, k : k + 1] * points[k]
-    return total
+def _components(v: Float[Array, "*n 3"]) -> Components:
+    return v[..., 0], v[..., 1], v[..., 2]
 
 
-def safe_normalize(v: Float[Array, "*batch 3"], fallback: Float[Array, "*batch 3"]):
+def _dot(a: Components, b: Components):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Components, b: Components) -> Components:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _combine(weights: Float[Array, "n c"], points: Float[Array, "*guides c 3"]) -> Components:
+    """`weights @ points` per component, `(*guides, n)`, as a sum of `c` terms (c is small)."""
+    c = points.shape[-2]
+    return tuple(
+        sum(
+            (weights[:, k] * points[..., k, i, None] for k in range(1, c)),
+            weights[:, 0] * points[..., 0, i, None],
+        )
+        for i in range(3)
+    )
+
+
+def _normalised(v: Components, fallback: Components) -> Components:
     """`v / |v|`, or `fallback` (assumed unit) where `|v|` is ~0; gradients stay finite."""
-    norm2 = dot3(v, v)
+    norm2 = _dot(v, v)
     ok = norm2 > _TINY
     # Double `where`: the unused branch never sees a zero norm, so its gradient is finite.
-    v_safe = jnp.where(ok, v, jnp.ones_like(v))
-    return jnp.where(ok, v_safe / jnp.sqrt(jnp.where(ok, norm2, 1.0)), fallback)
-
-
-def any_perpendicular(v: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3"]:
-    """A unit vector perpendicular to the unit vector `v` (for degenerate sub-axes)."""
-    helper = jnp.where(
-        jnp.abs(v[..., 2:3]) < 0.9,
-        jnp.array([0.0, 0.0, 1.0], v.dtype),
-        jnp.array([1.0, 0.0, 0.0], v.dtype),
+    inverse = jax.lax.rsqrt(jnp.where(ok, norm2, 1.0))
+    return tuple(
+        jnp.where(ok, jnp.where(ok, x, 1.0) * inverse, f) for x, f in zip(v, fallback, strict=True)
     )
-    w = helper - dot3(helper, v) * v
-    return w * jax.lax.rsqrt(dot3(w, w))
 
 
-def frames_from(
-    tangent: Float[Array, "n 3"],
-    sub_axis: Float[Array, "n 3"],
-    tangent_fallback: Float[Array, "n 3"],
-) -> tuple[Float[Array, "n 3"], Float[Array, "n 3"], Float[Array, "n 3"]]:
-    """Orthonormal right-handed `(e_x, e_y, e_z)` from a tangent and a blended sub-axis."""
-    e_y = safe_normalize(tangent, tangent_fallback)
-    z = sub_axis - dot3(sub_axis, e_y) * e_y
-    e_z = safe_normalize(z, any_perpendicular(e_y))
-    e_x = cross3(e_y, e_z)
-    return e_x, e_y, e_z
+def _perpendicular(v: Components) -> Components:
+    """A unit vector perpendicular to the unit vector `v` (for degenerate sub-axes).
+
+    `h − (h·v) v` normalised, for `h = z` (or `x` where `v` is near `z`); for a unit `v` its
+    squared length is `1 − (h·v)²`, which keeps the expression free of reused temporaries.
+    """
+    near_z = jnp.abs(v[2]) >= 0.9
+    along = jnp.where(near_z, v[0], v[2])  # h·v
+    inverse = jax.lax.rsqrt(1.0 - along * along)
+    w = (
+        jnp.where(near_z, 1.0, 0.0) - along * v[0],
+        -along * v[1],
+        jnp.where(near_z, 0.0, 1.0) - along * v[2],
+    )
+    return tuple(x * inverse for x in w)
+
+
+def _stack(v: Components) -> Float[Array, "*n 3"]:
+    return jnp.stack(v, axis=-1)
+
+
+def _orthogonal_part(v: Components, unit: Components) -> Components:
+    """`v` less its component along `unit` (Gram–Schmidt)."""
+    along = _dot(v, unit)
+    return tuple(x - along * y for x, y in zip(v, unit, strict=True))
 
 
 def guide_frames(
-    control_points: Float[Array, "c 3"],
+    control_points: Float[Array, "*guides c 3"],
     sub_axes: Float[Array, "c 3"],
     t: Float[Array, " n"],
     tangent_fallback: Float[Array, "n 3"] | None = None,
 ):
     """Centre `M(t)` and frame `(e_x, e_y, e_z)` at each `t` of a guide (eqs 2.1–2.2).
 
-    Returns four arrays of shape `(n, 3)`. Where the curve has no tangent (coincident
-    control points), `e_y` is `tangent_fallback` (default: the root-to-tip direction, or
-    `-y` if that is zero too).
+    Returns four arrays of shape `(*guides, n, 3)`: leading axes of `control_points` are
+    several guides sharing `sub_axes` and `t` (the children of a split). Where a curve has
+    no tangent (coincident control points), `e_y` is `tangent_fallback` (default: the
+    root-to-tip direction, or `-y` if that is zero too). Two stages (`materialise`):
+    centre, `e_y` and the blended sub-axis' part orthogonal to `e_y`; then `e_z`, that part
+    normalised.
     """
-    c = control_points.shape[0]
+    c = control_points.shape[-2]
     basis = _bspline.basis(t, c)
     dtype = control_points.dtype
     if isinstance(basis, np.ndarray):  # static parameters: constant matrices
         basis = jnp.asarray(basis, dtype)
     derivative = jnp.asarray(_bspline.basis_derivative(t, c), dtype)
-    centre = combine(basis, control_points)
-    tangent = combine(derivative, control_points)
-    sub_axis = combine(basis, sub_axes)
     if tangent_fallback is None:
-        down = jnp.array([0.0, -1.0, 0.0], control_points.dtype)
-        chord = safe_normalize(control_points[-1] - control_points[0], down)
-        tangent_fallback = jnp.broadcast_to(chord, tangent.shape)
-    e_x, e_y, e_z = frames_from(tangent, sub_axis, tangent_fallback)
-    return centre, e_x, e_y, e_z
+        chord = _components(control_points[..., -1:, :] - control_points[..., :1, :])
+        down = tuple(jnp.full_like(chord[0], x) for x in (0.0, -1.0, 0.0))
+        fallback = _normalised(chord, down)  # (*guides, 1): broadcasts along t
+    else:
+        fallback = _components(tangent_fallback)
+    centre = _combine(basis, control_points)
+    e_y = _normalised(_combine(derivative, control_points), fallback)
+    centre, e_y = materialise(_stack(centre), _stack(e_y))
+    e_y = _components(e_y)
+    (z,) = materialise(_stack(_orthogonal_part(_combine(basis, sub_axes), e_y)))
+    (e_z,) = materialise(_stack(_normalised(_components(z), _perpendicular(e_y))))
+    # e_x is cheap given e_y and e_z: left to fuse into whatever uses it.
+    e_x = _stack(_cross(e_y, _components(e_z)))
+    return centre, e_x, _stack(e_y), e_z

@@ -24,6 +24,7 @@ from jaxtyping import Array, Float
 from model import _split
 from model._bundle import Pose, Shape, Topology, check_pose
 from model._frames import guide_frames
+from model._stages import materialise
 
 # The children blend from the root slice to their own ellipse over this part of their length.
 BLEND_LENGTH = 0.25
@@ -89,7 +90,7 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
         [centres, w_parent[:, None] * e_x, w_parent[:, None] * e_z], axis=1
     )  # (p+1, 3, 3)
     parent_coefficients = jnp.concatenate([jnp.ones((M, 1), dtype), polygon], axis=1)  # (M, 3)
-    parent = jnp.einsum("mk,hkd->hmd", parent_coefficients, parent_axes)  # (p+1, M, 3)
+    parent = _combine_rings(parent_coefficients, parent_axes)  # (p+1, M, 3)
     parent_vertices = parent.reshape(-1, 3)
     if topology.root_cap:
         parent_vertices = jnp.concatenate([parent_vertices, centres[:1]])
@@ -110,12 +111,13 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     # Children: slice at the root, blending to their own ellipse (eqs 2.16–2.17).
     slices = _split.child_slices(polygon, chord)  # (q, M, 2)
     ellipses = _split.child_ellipses(chord, ratios, pose.beta, M)  # (q, M, 2)
+    guides, slices, ellipses = materialise(guides, slices, ellipses)
     blend = jnp.asarray(_smoothstep(n / BLEND_LENGTH), dtype)
 
     # Child frames: the child's sub-axes are the parent's e_z at t_g; its own frame carries
     # the ellipse, the parent's frame at t(n) carries the slice so that ring 0 lies exactly
     # in the parent's section plane at M(u).
-    centre, cx, _, cz = jax.vmap(lambda g: guide_frames(g, sz, n, tangent_fallback=py))(guides)
+    centre, cx, _, cz = guide_frames(guides, sz, n, tangent_fallback=py)  # (q, r+1, 3) each
     slice_weight = ((1.0 - blend) * w_child)[:, None]  # (r+1, 1)
     ellipse_weight = (blend * w_child)[:, None]
     # Each ring vertex is centre + s_x (w' p_x) + s_z (w' p_z) + e_x (w'' c_x) + e_z (w'' c_z):
@@ -134,12 +136,28 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     )  # (q, r+1, 5, 3)
     ones = jnp.ones(slices.shape[:2] + (1,), dtype)
     coefficients = jnp.concatenate([ones, slices, ellipses], axis=-1)  # (q, M, 5)
-    rings = jnp.einsum("qmk,qrkd->qrmd", coefficients, axes)  # (q, r+1, M, 3)
+    rings = jax.vmap(_combine_rings)(coefficients, axes)  # (q, r+1, M, 3)
     if topology.tip_cap:
         children = jnp.concatenate([rings.reshape(q, -1, 3), centre[:, -1:]], axis=1)
     else:
         children = jnp.concatenate([rings[:, :-1].reshape(q, -1, 3), centre[:, -1:]], axis=1)
     return jnp.concatenate([parent_vertices, children.reshape(-1, 3)])
+
+
+def _combine_rings(coefficients: Float[Array, "M k"], axes: Float[Array, "n k 3"]):
+    """Ring vertices `Σ_k coefficients[m, k] · axes[h, k]`, shape `(n, M, 3)`.
+
+    The axes are materialised first (barrier): left to itself XLA fuses the per-ring
+    trigonometry and powers that produce them into the per-vertex loop and recomputes them
+    for every vertex. As a sum of `k` broadcast products the assembly is one loop kernel
+    that fuses into the final concatenation; as a contraction it is a matrix-product
+    custom call plus a transpose copy, three kernels.
+    """
+    axes = jax.lax.optimization_barrier(axes)
+    total = coefficients[None, :, 0, None] * axes[:, None, 0, :]
+    for k in range(1, coefficients.shape[-1]):
+        total = total + coefficients[None, :, k, None] * axes[:, None, k, :]
+    return total
 
 
 def _tube(first: int, rings: int, sides: int) -> list[tuple[int, int, int]]:

@@ -12,6 +12,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from model import _bspline
+from model._stages import materialise
 
 
 def ring_angles(sides: int) -> np.ndarray:
@@ -90,6 +91,11 @@ class Chord:
         self.cuts = self.half * (1.0 - 2.0 * before)
         centre_fraction = before[:-1] + 0.5 * ratios
         self.offsets = self.half * (1.0 - 2.0 * centre_fraction)
+        fields = ("axis", "normal", "half", "half_normal", "cuts", "offsets")
+        for name, value in zip(
+            fields, materialise(*(getattr(self, f) for f in fields)), strict=True
+        ):
+            setattr(self, name, value)
 
 
 def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q M 2"]:
@@ -119,6 +125,7 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     low = jnp.concatenate([inner, -edge[None]])
     margin = 0.01 * (high - low)
     centre = jnp.clip(chord.offsets, low + margin, high - margin)[:, None]  # ray origins, along L
+    upper, lower, centre = materialise(upper, lower, centre)
     reach = along[None, :] - centre  # (q, M)
     beyond_upper = along[None, :] > upper
     beyond_lower = along[None, :] < lower
