@@ -9,6 +9,7 @@ and prints one JSON object on stdout with `--json`. The work itself lives in the
 from __future__ import annotations
 
 import json
+import os
 import sys
 from typing import Any
 
@@ -383,8 +384,24 @@ def bench(
     run_bench(section, json_file)
 
 
+def dispatch_inline() -> None:
+    """Run JAX computations on the calling thread, unless `JAX_CPU_ENABLE_ASYNC_DISPATCH` is set.
+
+    With JAX's default asynchronous dispatch on CPU each call is handed to a worker thread
+    while the caller waits for the result: for a mesh (~20 µs of kernels) the hand-off cost
+    more than the work (`hairfit bench model` here: 21 µs a mesh inline, 55–75 µs
+    asynchronous); a fit, whose solves run for seconds inside one call, is no slower. Acts
+    only before JAX starts its CPU backend, so `main` calls it first.
+    """
+    if "JAX_CPU_ENABLE_ASYNC_DISPATCH" not in os.environ:
+        import jax
+
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning input errors into one line and exit code 2."""
+    dispatch_inline()
     try:
         args = sys.argv[1:] if argv is None else list(argv)
         app(args=spread_variadic_options(args), prog_name="hairfit", standalone_mode=False)

@@ -110,9 +110,11 @@ def guide_frames(
         basis = jnp.asarray(basis, dtype)
     derivative = jnp.asarray(_bspline.basis_derivative(t, c), dtype)
     if tangent_fallback is None:
-        chord = _components(control_points[..., -1:, :] - control_points[..., :1, :])
+        # Spread along t before it is normalised: XLA does not fuse a norm through a broadcast.
+        chord = control_points[..., -1:, :] - control_points[..., :1, :]
+        chord = _components(jnp.broadcast_to(chord, (*chord.shape[:-2], basis.shape[0], 3)))
         down = tuple(jnp.full_like(chord[0], x) for x in (0.0, -1.0, 0.0))
-        fallback = _normalised(chord, down)  # (*guides, 1): broadcasts along t
+        fallback = _normalised(chord, down)
     else:
         fallback = _components(tangent_fallback)
     centre = _combine(basis, control_points)

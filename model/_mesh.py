@@ -46,9 +46,9 @@ def taper(t: Float[Array, " n"], peak, exponent) -> Float[Array, " n"]:
     numerator = jnp.where(rising, t, 1.0 - t)
     denominator = jnp.where(rising, peak, 1.0 - peak)
     safe_den = jnp.where(denominator > 0, denominator, 1.0)
-    base = jnp.clip(numerator / safe_den, 0.0, None)
-    positive = base > 1e-30
-    safe_base = jnp.where(positive, base, 1.0)
+    # The quotient is used once: XLA keeps a reused division as a kernel of its own.
+    positive = numerator > 1e-30 * safe_den
+    safe_base = jnp.where(positive, numerator / safe_den, 1.0)
     power = jnp.where(positive, safe_base**exponent, jnp.where(exponent > 0, 0.0, 1.0))
     return power.astype(t.dtype)
 
@@ -104,13 +104,13 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
         samples,
         (sx, sy, sz),
         chord.offsets * w_u,
-        pose.beta,
+        chord.axis,
         pose.child_offsets,
     )
 
     # Children: slice at the root, blending to their own ellipse (eqs 2.16–2.17).
     slices = _split.child_slices(polygon, chord)  # (q, M, 2)
-    ellipses = _split.child_ellipses(chord, ratios, pose.beta, M)  # (q, M, 2)
+    ellipses = _split.child_ellipses(chord, ratios, M)  # (q, M, 2)
     guides, slices, ellipses = materialise(guides, slices, ellipses)
     blend = jnp.asarray(_smoothstep(n / BLEND_LENGTH), dtype)
 

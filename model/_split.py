@@ -49,16 +49,6 @@ def polygon_exit(a, b, sides: int, direction: Float[Array, " 2"]) -> Float[Array
     return (ax * bz - az * bx) / (direction[0] * (bz - az) - direction[1] * (bx - ax))
 
 
-def split_axis(beta) -> Float[Array, " 2"]:
-    """`L = (cos β, sin β)` (eq 2.6), materialised once.
-
-    XLA:CPU counts `sin` and `cos` as cheap and fuses them into every consumer, so without
-    the barrier they are re-evaluated in every element of each kernel that uses `L` —
-    in a batched mesh once per guide coordinate, about a third of the run time.
-    """
-    return jax.lax.optimization_barrier(jnp.stack([jnp.cos(beta), jnp.sin(beta)]))
-
-
 class Chord:
     """Half-chords and child placement on the untapered section (eqs 2.6–2.13, corrected).
 
@@ -79,7 +69,7 @@ class Chord:
 
     def __init__(self, a, b, ratios: Float[Array, " q"], beta):
         self.a, self.b = a, b
-        self.axis = split_axis(beta)
+        self.axis = jnp.stack([jnp.cos(beta), jnp.sin(beta)])  # materialised below
         self.normal = jnp.stack([-self.axis[1], self.axis[0]])
         self.half = ellipse_radius(a, b, self.axis)
         self.half_normal = ellipse_radius(a, b, self.normal)
@@ -115,14 +105,14 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     # polygon's between vertices, so a thin outer child's cut or centre may fall outside:
     # clamp them just inside the polygon's own chord (this only acts for such children).
     edge = 0.999 * polygon_exit(chord.a, chord.b, polygon.shape[0], chord.axis)
-    inner = jnp.clip(chord.cuts[1:-1], -edge, edge)  # (q − 1,)
+    # Each band's extent on the chord; the outermost cuts (±h∥) clip to ±edge.
+    high = jnp.clip(chord.cuts[:-1], -edge, edge)  # (q,)
+    low = jnp.clip(chord.cuts[1:], -edge, edge)
     # The outer children own everything beyond the first and last interior cuts: the
     # polygon reaches past ±h∥ along L when L is not one of the ellipse's axes.
-    inf = jnp.full((1,), jnp.inf, polygon.dtype)
-    upper = jnp.concatenate([inf, inner])[:, None]  # (q, 1)
-    lower = jnp.concatenate([inner, -inf])[:, None]
-    high = jnp.concatenate([edge[None], inner])  # the band's extent on the chord
-    low = jnp.concatenate([inner, -edge[None]])
+    child = np.arange(high.shape[0])
+    upper = jnp.where(child == 0, jnp.inf, high)[:, None]  # (q, 1)
+    lower = jnp.where(child == child[-1], -jnp.inf, low)[:, None]
     margin = 0.01 * (high - low)
     centre = jnp.clip(chord.offsets, low + margin, high - margin)[:, None]  # ray origins, along L
     upper, lower, centre = materialise(upper, lower, centre)
@@ -139,18 +129,21 @@ def child_slices(polygon: Float[Array, "M 2"], chord: Chord) -> Float[Array, "q 
     return origin - child_centre + fraction[..., None] * (polygon[None] - origin)
 
 
-def child_ellipses(
-    chord: Chord, ratios: Float[Array, " q"], beta, sides: int
-) -> Float[Array, "q M 2"]:
+def child_ellipses(chord: Chord, ratios: Float[Array, " q"], sides: int) -> Float[Array, "q M 2"]:
     """Each child's own section away from the root (eqs 2.16–2.17, restated), untapered.
 
     Semi-axes `f_j h∥` along `L` and `h⊥` along `L⊥`. Vertex `i` sits at angle
     `θ_i − β` from `L`, i.e. near the parent's vertex `i`, so the blend from the slice does
-    not twist (and at `β = 0` this is exactly eq 2.16's `2πi/M`).
+    not twist (and at `β = 0` this is exactly eq 2.16's `2πi/M`). The angle differences are
+    expanded with `L = (cos β, sin β)`, which the chord has already evaluated.
     """
-    phi = jnp.asarray(ring_angles(sides), dtype=ratios.dtype) - beta
-    along = (ratios * chord.half)[:, None] * jnp.cos(phi)[None, :]
-    across = chord.half_normal * jnp.sin(phi)[None, :]
+    theta = ring_angles(sides)
+    cos_t = jnp.asarray(np.cos(theta), ratios.dtype)
+    sin_t = jnp.asarray(np.sin(theta), ratios.dtype)
+    cos_phi = cos_t * chord.axis[0] + sin_t * chord.axis[1]  # cos(θ − β)
+    sin_phi = sin_t * chord.axis[0] - cos_t * chord.axis[1]  # sin(θ − β)
+    along = (ratios * chord.half)[:, None] * cos_phi[None, :]
+    across = chord.half_normal * sin_phi[None, :]
     return (
         along[..., None] * chord.axis
         + jnp.broadcast_to(across, along.shape)[..., None] * chord.normal
@@ -162,13 +155,14 @@ def child_guides(
     samples: Float[Array, "c 3"],
     frames: tuple[Float[Array, "c 3"], Float[Array, "c 3"], Float[Array, "c 3"]],
     offsets_world: Float[Array, " q"],
-    beta,
+    axis: Float[Array, " 2"],
     child_offsets: Float[Array, "q c 3"],
 ) -> Float[Array, "q c 3"]:
     """Child guide control points (eq 2.14, corrected).
 
     `samples[g] = M(t_g)` at `t_g = u + g/(c−1)(1 − u)`; each is offset by `δ_j` along the
-    split direction transported to `t_g`, `cos β e_x + sin β e_z`, plus the edit offset
+    split direction `axis = L = (cos β, sin β)` transported to `t_g`, `cos β e_x + sin β e_z`,
+    plus the edit offset
     `R(t_g) D_{j,g}` (`D_{j,0}` forced to 0 so the root stays on the chord).
 
     Deviation from the printed eq 2.14: the offset points are the points the child guide
@@ -178,7 +172,6 @@ def child_guides(
     (`δ = 0`, `D = 0`) continue the parent exactly for `c = 4`, as invariant 5 wants.
     """
     e_x, e_y, e_z = frames
-    axis = split_axis(beta)
     split_dir = axis[0] * e_x + axis[1] * e_z  # (c, 3)
     keep = jnp.asarray(np.arange(control_points.shape[0]) > 0, samples.dtype)[None, :, None]
     edits = child_offsets * keep  # (q, c, 3)

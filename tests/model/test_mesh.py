@@ -165,7 +165,7 @@ def test_child_frames_orthonormal(q, u, beta, seed):
     ts = u + (1 - u) * jnp.linspace(0, 1, 4)
     samples, sx, sy, sz = frames(pose.control_points, pose.sub_axes, ts)
     guides = _split.child_guides(
-        pose.control_points, samples, (sx, sy, sz), chord.offsets, pose.beta, pose.child_offsets
+        pose.control_points, samples, (sx, sy, sz), chord.offsets, chord.axis, pose.child_offsets
     )
     for guide in guides:
         _, ex, ey, ez = frames(guide, sz, jnp.linspace(0, 1, 17))
