@@ -1,5 +1,9 @@
 """The command line's shared contract: help, usage errors, one-line input errors."""
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from fit.cli import main
@@ -31,3 +35,19 @@ def test_bad_xy_is_one_line(capsys, tmp_path):
 def test_unknown_bench_section(capsys):
     assert main(["bench", "everything"]) == 2
     assert "unknown section 'everything'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("env", "asynchronous"), [({}, "False"), ({"JAX_CPU_ENABLE_ASYNC_DISPATCH": "1"}, "True")]
+)
+def test_the_command_runs_jax_inline_unless_told_otherwise(env, asynchronous):
+    code = (
+        "from fit.cli import dispatch_inline; dispatch_inline(); import jax; "
+        "print(jax.config.read('jax_cpu_enable_async_dispatch'))"
+    )
+    environ = {k: v for k, v in os.environ.items() if k != "JAX_CPU_ENABLE_ASYNC_DISPATCH"}
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=environ | env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == asynchronous

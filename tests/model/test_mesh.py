@@ -141,6 +141,41 @@ def test_frames_orthonormal_right_handed(guide, subs):
     np.testing.assert_allclose(jnp.linalg.det(frame), 1.0, atol=2e-5)
 
 
+def test_frames_of_several_guides_at_once_match_one_by_one():
+    """`guide_frames` over leading guide axes (how the children's frames are computed)."""
+    rng = np.random.default_rng(3)
+    guides = rng.normal(size=(2, 3, 4, 3)).astype(np.float32)
+    guides[0, 1] = guides[0, 1, :1]  # coincident points: the default fallback, per guide
+    sub = rng.normal(size=(4, 3)).astype(np.float32)
+    t = jnp.linspace(0.0, 1.0, 9)
+    together = guide_frames(jnp.asarray(guides), jnp.asarray(sub), t)
+    assert all(v.shape == (2, 3, 9, 3) for v in together)
+    for i in range(2):
+        for j in range(3):
+            alone = guide_frames(jnp.asarray(guides[i, j]), jnp.asarray(sub), t)
+            for a, b in zip(together, alone, strict=True):
+                np.testing.assert_allclose(a[i, j], b, atol=1e-6)
+
+
+def test_degenerate_guides_fall_back_to_the_chord_then_down():
+    """Where a guide has no tangent, `e_y` is its root-to-tip direction, else `−y`; a
+    sub-axis along the tangent still gives a unit `e_z` perpendicular to it."""
+    t = jnp.linspace(0.0, 1.0, 5)
+    up = jnp.tile(jnp.float32([0.0, 0.0, 1.0]), (4, 1))
+    point = jnp.zeros((4, 3), jnp.float32)  # exactly no tangent and no chord
+    _, _, e_y, _ = guide_frames(point, up, t)
+    np.testing.assert_allclose(e_y, np.tile([0.0, -1.0, 0.0], (5, 1)), atol=1e-6)
+    ends = jnp.float32([[0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 0, 0]])  # no tangent at t = 0, 1
+    _, _, e_y, _ = guide_frames(ends, up, t)
+    np.testing.assert_allclose(np.asarray(e_y)[[0, -1]], [[1.0, 0.0, 0.0]] * 2, atol=1e-6)
+    along = jnp.tile(jnp.float32([0.0, -1.0, 0.0]), (4, 1))
+    line = jnp.float32([[0, 0, 0], [0, -1, 0], [0, -2, 0], [0, -3, 0]])
+    _, e_x, e_y, e_z = guide_frames(line, along, t)
+    np.testing.assert_allclose(jnp.sum(e_z * e_y, -1), 0.0, atol=1e-6)
+    np.testing.assert_allclose(jnp.linalg.norm(e_z, axis=-1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(jnp.linalg.norm(e_x, axis=-1), 1.0, atol=1e-6)
+
+
 @settings(max_examples=15, deadline=None)
 @given(
     q=st.integers(1, 4),
