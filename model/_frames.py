@@ -99,9 +99,10 @@ def guide_frames(
     Returns four arrays of shape `(*guides, n, 3)`: leading axes of `control_points` are
     several guides sharing `sub_axes` and `t` (the children of a split). Where a curve has
     no tangent (coincident control points), `e_y` is `tangent_fallback` (default: the
-    root-to-tip direction, or `-y` if that is zero too). Two stages (`materialise`):
-    centre, `e_y` and the blended sub-axis' part orthogonal to `e_y`; then `e_z`, that part
-    normalised.
+    root-to-tip direction, or `-y` if that is zero too). Computed in three stages
+    (`materialise`, one kernel each): centre and `e_y`; the blended sub-axis' part
+    orthogonal to `e_y`; `e_z`, that part normalised. (With the first two in one stage,
+    every element of the second re-evaluated `e_y` and its norm.)
     """
     c = control_points.shape[-2]
     basis = _bspline.basis(t, c)
@@ -110,11 +111,9 @@ def guide_frames(
         basis = jnp.asarray(basis, dtype)
     derivative = jnp.asarray(_bspline.basis_derivative(t, c), dtype)
     if tangent_fallback is None:
-        # Spread along t before it is normalised: XLA does not fuse a norm through a broadcast.
-        chord = control_points[..., -1:, :] - control_points[..., :1, :]
-        chord = _components(jnp.broadcast_to(chord, (*chord.shape[:-2], basis.shape[0], 3)))
+        chord = _components(control_points[..., -1:, :] - control_points[..., :1, :])
         down = tuple(jnp.full_like(chord[0], x) for x in (0.0, -1.0, 0.0))
-        fallback = _normalised(chord, down)
+        fallback = _normalised(chord, down)  # (*guides, 1): broadcasts along t
     else:
         fallback = _components(tangent_fallback)
     centre = _combine(basis, control_points)

@@ -81,6 +81,7 @@ class Chord:
         self.cuts = self.half * (1.0 - 2.0 * before)
         centre_fraction = before[:-1] + 0.5 * ratios
         self.offsets = self.half * (1.0 - 2.0 * centre_fraction)
+        # One stage (`model._stages`): every consumer reads these from one buffer.
         fields = ("axis", "normal", "half", "half_normal", "cuts", "offsets")
         for name, value in zip(
             fields, materialise(*(getattr(self, f) for f in fields)), strict=True
@@ -162,8 +163,8 @@ def child_guides(
 
     `samples[g] = M(t_g)` at `t_g = u + g/(c−1)(1 − u)`; each is offset by `δ_j` along the
     split direction `axis = L = (cos β, sin β)` transported to `t_g`, `cos β e_x + sin β e_z`,
-    plus the edit offset
-    `R(t_g) D_{j,g}` (`D_{j,0}` forced to 0 so the root stays on the chord).
+    plus the edit offset `R(t_g) D_{j,g}` (`D_{j,0}` forced to 0 so the root stays on the
+    chord).
 
     Deviation from the printed eq 2.14: the offset points are the points the child guide
     *passes through* at `n = g/(c−1)`, not its control points. Using samples of a curve as
