@@ -28,7 +28,9 @@ How a lock is found (`extract_lock`)
 4. *Merge*: a lock cut into several cores by a narrow neck (not by a line) is joined again:
    neighbouring regions whose shared border is mostly ink-free are the same region. A
    pocket that touches the lock only through a pinch (a thin tip whose outline strokes
-   meet) joins it too; a sliver that shares a whole side with the lock does not.
+   meet) joins it too; a sliver that shares a whole side with the lock does not, unless
+   it is a thin child shut in by its outline and an inner contour (painted in one of the
+   lock's tones, with nothing painted around it but the lock).
 5. *Settle*: within 1.5 px of the boundary, a second watershed of the ink coverage (grey
    value relative to each side's plateau) moves the boundary onto the stroke's centre
    line, which the darkness alone misplaces towards dark hair.
@@ -428,30 +430,88 @@ def _grow_through_necks(regions: _Regions, label: int) -> np.ndarray:
 # A pocket whose border with the lock is under this fraction of its whole border hangs
 # off the lock through a pinch (a tip); slivers measured 0.29-0.9, pinched tips 0.10-0.18.
 _TIP_POCKET_SHARE = 0.2
+# A pocket is painted (not the background showing through) when its median colour is at
+# least this far (Lab) from the background's.
+_PAINTED_DELTA_E = 10.0
+# A colour is one of the lock's tones when at least this share of the lock's ink-free pixels
+# is within this distance (Lab) of it.
+_LOCK_TONE_DELTA_E = 5.0
+_LOCK_TONE_SHARE = 0.03
 
 
-def _claim_tip_pockets(lock: np.ndarray, regions: _Regions) -> np.ndarray:
-    """Give the lock the pockets that hang off it: a thin tip that its two outline strokes
-    pinch shut is a pocket whose border with the lock is only the pinch, while a sliver shut
-    in between the lock and something else shares a whole side with it."""
+def _is_lock_tone(colour: np.ndarray, lock: np.ndarray, lab: np.ndarray, paint: np.ndarray) -> bool:
+    """Whether `colour` (Lab) is one of the lock's own tones: it covers a share of the lock's
+    ink-free pixels (a sliver of the face between two children is another colour)."""
+    mine = lock & paint
+    if not mine.any() or not np.isfinite(colour).all():
+        return False
+    near = np.linalg.norm(lab[mine] - colour, axis=1) < _LOCK_TONE_DELTA_E
+    return float(near.mean()) >= _LOCK_TONE_SHARE
+
+
+def _claim_tip_pockets(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
+    """Give the lock the pockets that hang off it.
+
+    A thin tip that its two outline strokes pinch shut is a pocket whose border with the
+    lock is only the pinch, while a sliver shut in between the lock and something else
+    shares a whole side with it. A thin child drawn over or behind its lock is shut in by
+    its own outline and the inner contour along the lock, so it shares a whole side too;
+    it is told from a sliver by what lies around it: only the lock and the background
+    (a sliver of a neighbour touches the neighbour), and by its colour: painted, unlike
+    the background (a sliver of the background between two children), and one of the
+    lock's own tones, such as its shadow band (a sliver of the face between two children
+    is not). A child's pockets can hang off one another, so the lock grows until no
+    pocket is left to claim.
+    """
     if not regions.pockets:
         return lock
     labels = regions.labels
+    s = regions.scale
     h, w = labels.shape
-    ring = cv2.dilate(lock.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~lock
-    touching = set(np.unique(labels[ring]).tolist()) & regions.pockets
+    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    if s > 1:
+        lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+    paint = ~regions.ink
+    n = int(labels.max()) + 1
+    # Each region's median colour over its ink-free pixels, against the background's.
+    median_colour = np.full((n, 3), np.nan)
+    for r in np.unique(labels[paint]):
+        median_colour[r] = np.median(lab[paint & (labels == r)], axis=0)
+    painted = (
+        np.linalg.norm(median_colour - median_colour[regions.background_label], axis=1)
+        >= _PAINTED_DELTA_E
+    )
     out = lock.copy()
-    for p in sorted(touching):
-        rr, cc = np.nonzero(labels == p)
-        r0, r1 = max(rr.min() - 2, 0), min(rr.max() + 3, h)
-        c0, c1 = max(cc.min() - 2, 0), min(cc.max() + 3, w)
-        sub = labels[r0:r1, c0:c1]
-        mine = sub == p
-        edge = cv2.dilate(mine.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mine
-        total = int(edge.sum())
-        shared = int((edge & lock[r0:r1, c0:c1]).sum())
-        if total and shared < _TIP_POCKET_SHARE * total:
-            out[r0:r1, c0:c1] |= mine
+    unclaimed = set(regions.pockets)
+    while unclaimed:
+        ring = cv2.dilate(out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~out
+        touching = set(np.unique(labels[ring]).tolist()) & unclaimed
+        claimed = set()
+        for p in sorted(touching):
+            rr, cc = np.nonzero(labels == p)
+            r0, r1 = max(rr.min() - 2, 0), min(rr.max() + 3, h)
+            c0, c1 = max(cc.min() - 2, 0), min(cc.max() + 3, w)
+            sub = labels[r0:r1, c0:c1]
+            mine = sub == p
+            edge = cv2.dilate(mine.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            edge &= ~mine
+            total = int(edge.sum())
+            shared = int((edge & out[r0:r1, c0:c1]).sum())
+            if not total:
+                continue
+            pinched = shared < _TIP_POCKET_SHARE * total
+            around = np.unique(sub[edge & ~out[r0:r1, c0:c1]])
+            no_painted_neighbour = not any(painted[a] and a not in regions.pockets for a in around)
+            if pinched or (
+                painted[p]
+                and no_painted_neighbour
+                and _is_lock_tone(median_colour[p], out, lab, paint)
+            ):
+                out[r0:r1, c0:c1] |= mine
+                claimed.add(p)
+        if not claimed:
+            break
+        unclaimed -= claimed
     return out
 
 
@@ -672,7 +732,7 @@ def extract_lock(
             "frame's border), not on a lock"
         )
     big = _grow_through_necks(regions, label)
-    big = _claim_tip_pockets(big, regions)
+    big = _claim_tip_pockets(big, regions, frame.rgb)
     big = _claim_tip_strokes(big, regions, label)
     big = _settle_on_line_centre(big, regions, frame.rgb)
     lock = _downscale_mask(big, s, (h, w))

@@ -219,6 +219,34 @@ def test_split_lock_counts_children_and_keeps_thin_tips():
     assert len(t.branch_points) >= 1
 
 
+def test_thin_child_in_the_shadow_tone_is_kept():
+    """A thin child drawn in the hair's shadow tone over its lock, beside its lit sibling,
+    outlined all round (so its outline runs across the lock as an inner contour): it is
+    as narrow and dark as a stroke and shut in by ink, a pocket that shares a whole side
+    with the lock, yet it is the lock's (its colour is the lock's shadow band's)."""
+    size = 128
+    lit, shadow = (204, 128, 76), (112, 70, 42)
+    trunk_and_lit_child = np.array([[50, 10], [80, 10], [78, 60], [72, 118], [60, 60], [52, 50]])
+    body = raster(trunk_and_lit_child.astype(float), size)
+    thin = raster(np.array([[52, 40], [59, 40], [48, 112]], float), size)
+    canvas = np.empty((size * SS, size * SS, 3), np.float32)
+    canvas[:] = BG
+    canvas[body] = lit
+    canvas[body & ~np.roll(body, -6 * SS, axis=1)] = shadow  # the shadow band on the right
+    outline(canvas, body)
+    canvas[thin] = shadow
+    outline(canvas, thin)
+    head = np.zeros_like(body)
+    head[: 16 * SS] = True
+    canvas[head] = lit
+    canvas[16 * SS - 4 : 16 * SS + 4] = INK
+    t = extract_lock(finish(canvas, size), seed=(65, 35), root=(65, 16))
+    kept = truth(thin & ~body, size)
+    assert (t.mask & kept).sum() >= 0.9 * kept.sum()
+    assert t.children == 2
+    assert mask_iou(t.mask, truth((body | thin) & ~head, size)) >= 0.95
+
+
 def test_pale_blonde_on_white():
     canvas, m, size = draw_lock(hair=(250, 242, 214), ink=(150, 140, 120), width=1.5)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
