@@ -21,9 +21,9 @@ CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
 SIZE = 256
 NOT_YET = (
-    "measured (hairfit bench fit, same 20 configurations): IoU median 0.972, min 0.903; "
-    "|Δu| median 0.079, max 0.49; ratio error max 0.23; β error on the 13 observable "
-    "median 23°, max 38°. The fitted u is biased late (the drawn outline closes the first "
+    "measured (hairfit bench fit, same 20 configurations): IoU median 0.974, min 0.910; "
+    "|Δu| median 0.088, max 0.21; ratio error max 0.23; β error on the 13 observable "
+    "median 25°, max 39°. The fitted u is biased late (the drawn outline closes the first "
     "~2 px of the gap between children, and the silhouette trades u against the children's "
     "spread) and β stays near the symmetric start β = 0"
 )
