@@ -99,15 +99,17 @@ class SolveSettings:
         solver: `"bfgs"` or `"lm"`.
         weights: the loss weights.
         starts: `(Δβ, Δu)` offsets of the multi-start (the first stage), added to the guess.
-        rtol, atol: the solvers' Cauchy termination tolerances.
+        rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
+            the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
+            early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
     solver: str = "bfgs"
     weights: LossWeights = LossWeights()
     starts: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.15))
-    rtol: float = 1e-4
-    atol: float = 1e-5
+    rtol: float = 1e-5
+    atol: float = 1e-6
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
