@@ -389,7 +389,7 @@ def dispatch_inline() -> None:
 
     With JAX's default asynchronous dispatch on CPU each call is handed to a worker thread
     while the caller waits for the result: for a mesh (~20 µs of kernels) the hand-off cost
-    more than the work (`hairfit bench model` here: 21 µs a mesh inline, 55–75 µs
+    more than the work (`hairfit bench model` here: 21 µs a mesh inline, 55–90 µs
     asynchronous); a fit, whose solves run for seconds inside one call, is no slower. Acts
     only before JAX starts its CPU backend, so `main` calls it first.
     """
