@@ -187,8 +187,13 @@ def stroke_mask(
     closed=True,
     jitter=0.0,
     shape=None,
+    straddle=False,
 ) -> np.ndarray:
-    """Stamp discs along paths (frame px); width_fn(t) in px; gaps as (t0, t1) path fractions."""
+    """Stamp discs along paths (frame px); width_fn(t) in px; gaps as (t0, t1) path fractions.
+
+    `jitter` wobbles the stroke sideways; with `straddle` two passes wobble by ±half of it,
+    so that the pair's middle stays on the path (a doubled line drawn about the true edge).
+    """
     m = np.zeros(shape, np.uint8)
     for path in paths:
         pts = np.concatenate([path, path[:1]]) if closed else path
@@ -201,24 +206,26 @@ def stroke_mask(
         ts = np.linspace(0, total, n)
         xs = np.interp(ts, s, pts[:, 0])
         ys = np.interp(ts, s, pts[:, 1])
+        passes = [(xs, ys)]
         if jitter:
             phase = rng.uniform(0, 2 * np.pi, 3)
             wob = jitter * (np.sin(ts / 9 + phase[0]) + 0.5 * np.sin(ts / 3.7 + phase[1]))
             nx = -np.gradient(ys)
             ny = np.gradient(xs)
             nn = np.hypot(nx, ny) + 1e-9
-            xs = xs + wob * nx / nn
-            ys = ys + wob * ny / nn
+            shifts = (0.5 * wob, -0.5 * wob) if straddle else (wob,)
+            passes = [(xs + d * nx / nn, ys + d * ny / nn) for d in shifts]
         frac = ts / total
         widths = width_fn(frac)
         keep = np.ones(n, bool)
         for g0, g1 in gaps or []:
             keep &= ~((frac >= g0) & (frac <= g1))
-        for x, y, w, k in zip(xs, ys, widths, keep, strict=True):
-            if not k:
-                continue
-            r = max(1, int(round(w * SS / 2)))
-            cv2.circle(m, (int(round(x * SS)), int(round(y * SS))), r, 1, -1)
+        for px, py in passes:
+            for x, y, w, k in zip(px, py, widths, keep, strict=True):
+                if not k:
+                    continue
+                r = max(1, int(round(w * SS / 2)))
+                cv2.circle(m, (int(round(x * SS)), int(round(y * SS))), r, 1, -1)
     return m.astype(bool)
 
 
@@ -268,8 +275,8 @@ def render(spec: LockSpec, scene: dict, rng) -> tuple[np.ndarray, dict]:
 
         gl = _gaps(rng, max(per, 1.0), gaps, width)
         if style == "doubled":
-            m = stroke_mask(paths, wfn, gl, rng, jitter=0.0, shape=shape)
-            m |= stroke_mask(paths, wfn, gl, rng, jitter=1.3, shape=shape)
+            # two passes apart by as much as before (up to ~2 px), the true edge between them
+            m = stroke_mask(paths, wfn, gl, rng, jitter=1.3, shape=shape, straddle=True)
         elif style == "sketchy":
             m = stroke_mask(paths, wfn, gl, rng, jitter=0.5, shape=shape)
             m |= stroke_mask(paths, lambda t: 0.8 * wfn(t), gl, rng, jitter=0.9, shape=shape)

@@ -380,16 +380,6 @@ def _shipped(folder: str):
 
 
 SYNTHETIC = _shipped("synthetic")
-# Frames the extractor does not yet take to IoU >= 0.95 (see the issue note): doubled lines
-# whose jittered second pass moves the stroke's centre (lock_010, navy, 0.948: its merged
-# tip is kept since the fork beyond the lock is followed; lock_016, 0.9499: its thin tip pinched
-# at two gaps is kept since the gaps are bridged, the rest is the doubled line's offset).
-BELOW_BAR = {
-    "lock_010.png",
-    "lock_016.png",
-}
-
-
 @pytest.fixture(scope="module")
 def synthetic_results():
     out = {}
@@ -407,9 +397,6 @@ def synthetic_results():
         pytest.param(
             f["file"],
             id=f"{f['file']}-{f['style']}-{f['hair']}" + ("-jpeg" if f["jpeg_quality"] else ""),
-            marks=[pytest.mark.xfail(strict=True, reason="below the 0.95 bar")]
-            if f["file"] in BELOW_BAR
-            else [],
         )
         for _, f in SYNTHETIC
     ],
