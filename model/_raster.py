@@ -71,12 +71,18 @@ class SilhouetteSettings(eqx.Module):
             static. `soft_silhouette_auto` or `pairs_needed` size it.
         cutoff: `D` below which a triangle is skipped at a pixel (and so the radius around
             each triangle that is binned); static.
+        grow: pixels by which every triangle is grown (its Minkowski sum with a disc);
+            static. The signed distance to the grown triangle replaces `δ d`, so that
+            `x = s |s| / σ` with `s = δ d + grow` (0: SoftRas' `δ d² / σ` exactly). A fit
+            uses it for drawn line art: a drawing's line, of a width in pixels whatever the
+            depth, widens the shape it outlines and shuts gaps narrower than itself.
     """
 
     sigma: Float[Array, ""] = eqx.field(converter=_as_sigma)
     tile: int = eqx.field(static=True, default=8)
     capacity: int = eqx.field(static=True, default=8192)
     cutoff: float = eqx.field(static=True, default=1e-4)
+    grow: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
         if not isinstance(self.tile, int) or isinstance(self.tile, bool) or self.tile < 1:
@@ -91,6 +97,8 @@ class SilhouetteSettings(eqx.Module):
             )
         if not 0.0 < float(self.cutoff) < 0.5:
             raise ValueError(f"SilhouetteSettings.cutoff must be in (0, 0.5), got {self.cutoff!r}")
+        if not 0.0 <= float(self.grow) < math.inf:
+            raise ValueError(f"SilhouetteSettings.grow must be ≥ 0 and finite, got {self.grow!r}")
         if not isinstance(self.sigma, jax.core.Tracer) and not bool(self.sigma > 0):
             raise ValueError(f"SilhouetteSettings.sigma must be > 0, got {float(self.sigma)!r}")
 
@@ -101,7 +109,7 @@ class SilhouetteSettings(eqx.Module):
 
     def radius(self) -> Float[Array, ""]:
         """Cut-off distance in pixels: outside a triangle by more than this, `D < cutoff`."""
-        return jnp.sqrt(self.sigma * -self.x_cut)
+        return jnp.sqrt(self.sigma * -self.x_cut) + self.grow
 
 
 class SilhouetteResult(eqx.Module):
@@ -253,17 +261,29 @@ def _pixels(origins, offsets, tile_id):
 # -------------------------------------------------------------------- forward/backward
 
 
-def _log_transmittance(tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut):
+def _x(d2, inside, sigma, grow):
+    """`x` per pair and pixel, and `|s| / d` (the chain rule's factor from `d²` to `x`)."""
+    if not grow:
+        return jnp.where(inside, d2, -d2) / sigma, None
+    d = jnp.sqrt(d2)
+    s = jnp.where(inside, d, -d) + grow
+    # ∂x/∂(d²) = |s| / (σ d) · (±1); where d = 0 the nearest point is the pixel itself and
+    # the direction `q` is 0, so the factor's value there does not matter.
+    ratio = jnp.where(d > 0, jnp.abs(s) / jnp.where(d > 0, d, 1.0), 0.0)
+    return s * jnp.abs(s) / sigma, ratio
+
+
+def _log_transmittance(tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut, grow):
     """`S = Σ softplus(x_k)` per tile pixel (tiles, P), and nothing else."""
     px, py = _pixels(origins, offsets, tile_id)
     d2, inside, *_ = _geometry(tri_pairs, px, py)
-    x = jnp.where(inside, d2, -d2) / sigma
+    x, _ = _x(d2, inside, sigma, grow)
     keep = (x >= x_cut) & valid[:, None]
     terms = jnp.where(keep, jax.nn.softplus(x), 0.0)
     return jax.ops.segment_sum(terms, tile_id, num_segments=tiles)
 
 
-def _make_core(image_size, tile, x_cut):
+def _make_core(image_size, tile, x_cut, grow):
     tiles_x, tiles_y = _grid(image_size, tile)
     tiles = tiles_x * tiles_y
 
@@ -271,13 +291,17 @@ def _make_core(image_size, tile, x_cut):
     def core(tri_pairs, sigma, tile_id, valid):
         origins = _tile_origins(image_size, tile, tri_pairs.dtype)
         offsets = _tile_offsets(tile, tri_pairs.dtype)
-        s = _log_transmittance(tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut)
+        s = _log_transmittance(
+            tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut, grow
+        )
         return -jnp.expm1(-s)
 
     def fwd(tri_pairs, sigma, tile_id, valid):
         origins = _tile_origins(image_size, tile, tri_pairs.dtype)
         offsets = _tile_offsets(tile, tri_pairs.dtype)
-        s = _log_transmittance(tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut)
+        s = _log_transmittance(
+            tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut, grow
+        )
         return -jnp.expm1(-s), (tri_pairs, sigma, tile_id, valid, s)
 
     def bwd(res, g):
@@ -288,12 +312,15 @@ def _make_core(image_size, tile, x_cut):
         w = (g * jnp.exp(-s))[tile_id]
         px, py = _pixels(origins, offsets, tile_id)
         d2, inside, edge, t, qx, qy = _geometry(tri_pairs, px, py)
-        x = jnp.where(inside, d2, -d2) / sigma
+        x, ratio = _x(d2, inside, sigma, grow)
         keep = (x >= x_cut) & valid[:, None]
         gx = jnp.where(keep, w * jax.nn.sigmoid(x), 0.0)  # ∂L/∂x per pair and pixel
         g_sigma = -jnp.sum(gx * x) / sigma
-        # x = ±d²/σ and ∂d²/∂a = −2(1 − t) q, ∂d²/∂b = −2 t q on the nearest edge a→b.
+        # x = ±d²/σ (times |s|/d when grown) and ∂d²/∂a = −2(1 − t) q, ∂d²/∂b = −2 t q on
+        # the nearest edge a→b.
         c = jnp.where(inside, gx, -gx) * (-2.0 / sigma)
+        if ratio is not None:
+            c = c * ratio
         ct, c1t = c * t, c * (1.0 - t)
         m0, m1, m2 = edge == 0, edge == 1, edge == 2
         weights = (
@@ -372,12 +399,12 @@ def soft_silhouette(
     sigma = settings.sigma.astype(xy.dtype)
     k, tile_id, valid, needed = _bin(
         jax.lax.stop_gradient(tri),
-        jax.lax.stop_gradient(jnp.sqrt(sigma * -settings.x_cut)),
+        jax.lax.stop_gradient(jnp.sqrt(sigma * -settings.x_cut) + settings.grow),
         image_size,
         settings.tile,
         settings.capacity,
     )
-    core = _make_core(image_size, settings.tile, settings.x_cut)
+    core = _make_core(image_size, settings.tile, settings.x_cut, settings.grow)
     tri_pairs, tile_id, valid = jax.lax.optimization_barrier((tri[k], tile_id, valid))
     tiled = core(tri_pairs, sigma, tile_id, valid)
     image = _untile(tiled, image_size, settings.tile)
@@ -397,7 +424,7 @@ def pairs_needed(
     """
     xy = jnp.asarray(xy)
     faces = jnp.asarray(faces)
-    radius = jnp.sqrt(settings.sigma * -settings.x_cut)
+    radius = settings.radius()
     _, _, image_size = _check_inputs(xy.reshape(-1, xy.shape[-1]), faces, image_size)
 
     def one(v):

@@ -35,11 +35,11 @@ CONFIGS = sorted(p.stem for p in THESIS.glob("*.json"))
 # ------------------------------------------------------------------ naive reference
 
 
-def reference_silhouette(xy, faces, image_size, sigma, cutoff=1e-4):
+def reference_silhouette(xy, faces, image_size, sigma, cutoff=1e-4, grow=0.0):
     """SoftRas written plainly: every pixel centre against every triangle, (H·W, F) arrays.
 
     `D = sigmoid(δ d²/σ)`, skipped (0) where `D < cutoff`; `A = 1 − Π (1 − D)`.
-    `cutoff=0` gives the untruncated formula.
+    `cutoff=0` gives the untruncated formula. `grow`: `x = s |s| / σ`, `s = δ d + grow`.
     """
     width, height = image_size
     cols, rows = jnp.meshgrid(jnp.arange(width) + 0.5, jnp.arange(height) + 0.5)
@@ -63,8 +63,11 @@ def reference_silhouette(xy, faces, image_size, sigma, cutoff=1e-4):
             d2 = jnp.where(d < d2, d, d2)
         c = jnp.stack(crosses)
         inside = jnp.all(c > 0, axis=0) | jnp.all(c < 0, axis=0)
-        x = jnp.where(inside, d2, -d2) / sigma
-        return x
+        if grow:
+            d = jnp.sqrt(jnp.maximum(d2, 1e-30))
+            s = jnp.where(inside, d, -d) + grow
+            return s * jnp.abs(s) / sigma
+        return jnp.where(inside, d2, -d2) / sigma
 
     x = jax.vmap(coverage_of, out_axes=1)(xy[faces])  # (H·W, F)
     one_minus_d = jnp.where(jax.nn.sigmoid(x) >= cutoff, jax.nn.sigmoid(-x), 1.0)
@@ -125,13 +128,48 @@ def test_forward_matches_the_reference_on_random_meshes(seed, sigma, tile):
     np.testing.assert_allclose(out.image, ref, atol=1e-5)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("sigma, tile, grow", [(0.2, 8, 0.7), (2.0, 5, 2.0)])
+def test_grown_triangles_match_the_reference(seed, sigma, tile, grow):
+    xy, faces = random_mesh(seed)
+    settings = SilhouetteSettings(sigma, tile=tile, capacity=8192, grow=grow)
+    out = render(xy, faces, (48, 40), settings)
+    assert int(out.overflow) == 0
+    ref = reference_silhouette(
+        jnp.asarray(xy, jnp.float32), jnp.asarray(faces), (48, 40), sigma, grow=grow
+    )
+    np.testing.assert_allclose(out.image, ref, atol=1e-5)
+    plain = render(xy, faces, (48, 40), dataclasses.replace(settings, grow=0.0))
+    assert float(jnp.sum(out.image)) > float(jnp.sum(plain.image)) + 10  # it did grow
+
+
+def test_grown_sharp_limit_is_the_dilated_triangle():
+    """At a tiny σ a grown triangle covers the pixel centres within `grow` of it."""
+    from matplotlib.path import Path as Polygon
+
+    xy = np.array([[5.3, 6.1], [30.2, 9.7], [12.4, 28.8]])
+    cols, rows = np.meshgrid(np.arange(40) + 0.5, np.arange(40) + 0.5)
+    p = np.stack([cols.ravel(), rows.ravel()], 1)
+
+    def to_edge(a, b):
+        t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+        return np.linalg.norm(p - a - t[:, None] * (b - a), axis=1)
+
+    near = np.min([to_edge(xy[k], xy[(k + 1) % 3]) for k in range(3)], axis=0)
+    inside = Polygon(xy).contains_points(p)
+    for grow in (0.0, 0.9, 2.3):  # no pixel centre at exactly these distances
+        out = render(xy, np.array([[0, 1, 2]]), (40, 40), SilhouetteSettings(0.01, grow=grow))
+        expected = (inside | (near < grow)).reshape(40, 40)
+        assert np.array_equal(np.asarray(out.image) > 0.5, expected), grow
+
+
 @pytest.mark.parametrize("seed", [0, 3])
-@pytest.mark.parametrize("sigma, tile", [(0.5, 8), (4.0, 7)])
-def test_gradients_match_the_reference_on_random_meshes(x64, seed, sigma, tile):
+@pytest.mark.parametrize("sigma, tile, grow", [(0.5, 8, 0.0), (4.0, 7, 0.0), (1.0, 8, 1.5)])
+def test_gradients_match_the_reference_on_random_meshes(x64, seed, sigma, tile, grow):
     xy, faces = random_mesh(seed, collinear=False)
     size = (48, 40)
     w = jnp.asarray(np.random.default_rng(seed + 10).normal(size=(40, 48)))
-    settings = SilhouetteSettings(sigma, tile=tile, capacity=4096)
+    settings = SilhouetteSettings(sigma, tile=tile, capacity=8192, grow=grow)
 
     def fast(v, s):
         return jnp.sum(
@@ -139,7 +177,7 @@ def test_gradients_match_the_reference_on_random_meshes(x64, seed, sigma, tile):
         )
 
     def slow(v, s):
-        return jnp.sum(w * reference_silhouette(v, jnp.asarray(faces), size, s))
+        return jnp.sum(w * reference_silhouette(v, jnp.asarray(faces), size, s, grow=grow))
 
     args = (jnp.asarray(xy), jnp.asarray(sigma))
     g_fast = jax.grad(fast, argnums=(0, 1))(*args)
@@ -290,6 +328,7 @@ def test_sigma_schedule_goes_from_blurry_to_sharp():
         (lambda: SilhouetteSettings(1.0, tile=0), "tile"),
         (lambda: SilhouetteSettings(1.0, capacity=2.5), "capacity"),
         (lambda: SilhouetteSettings(1.0, cutoff=0.7), "cutoff"),
+        (lambda: SilhouetteSettings(1.0, grow=-1.0), "grow"),
         (
             lambda: soft_silhouette(
                 jnp.zeros((3, 3)), jnp.zeros((1, 3), int), (8, 8), SilhouetteSettings(1.0)
