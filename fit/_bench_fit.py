@@ -126,6 +126,8 @@ def _recovery(settings: SolveSettings) -> dict:
         "configurations": len(runs),
         "iou_min": min(r.iou for r in runs),
         "iou_median": statistics.median(r.iou for r in runs),
+        "iou_truth_min": min(r.iou_truth for r in runs),
+        "iou_truth_median": statistics.median(r.iou_truth for r in runs),
         "u_error_median": statistics.median(r.u_error for r in split),
         "u_error_max": max(r.u_error for r in split),
         "ratio_error_max": max(r.ratio_error for r in split),

@@ -140,6 +140,17 @@ def fit(
     solver: str = typer.Option(
         "bfgs", "--solver", help="bfgs (scalar loss) or lm (Levenberg–Marquardt)"
     ),
+    line_width: float = typer.Option(
+        0.0,
+        "--line-width",
+        help="the drawing's line width in pixels: gaps narrower than it are drawn shut, "
+        "and the fit draws its bundle so (0: not modelled)",
+    ),
+    line_outside: bool = typer.Option(
+        False,
+        "--line-outside",
+        help="the line lies outside the shape (toon renders: an inverted hull), not centred",
+    ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
@@ -162,6 +173,10 @@ def fit(
         raise HairfitError(f"--masks: {len(masks)} mask(s) for {len(frames)} frame(s)")
     if solver not in ("bfgs", "lm"):
         raise HairfitError(f"--solver must be bfgs or lm, got {solver!r}")
+    if not 0.0 <= line_width <= 64.0:
+        raise HairfitError(f"--line-width must be between 0 and 64 pixels, got {line_width}")
+    if line_outside and line_width == 0.0:
+        raise HairfitError("--line-outside needs --line-width")
     q: int | str | None = None
     if children is not None:
         if children == "auto":
@@ -186,7 +201,8 @@ def fit(
             target = extract_lock(image, seed=seed_xy, root=root_xy)
         targets.append(target)
     init_kf = load_keyframes(init) if init is not None else None
-    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver)
+    line = solve.LineArt(line_width, outside=line_outside)
+    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
     scores = None
     if q == "auto":
         estimate = estimate_children(targets)

@@ -172,7 +172,8 @@ def section_profile(target: Target, line_px: np.ndarray, reach: float | None = N
     """Covered width (px) and number of mask runs along the normal at each centre-line point.
 
     `reach`: how far each side the normal is sampled (default 4× the largest inscribed
-    radius). Returns `(width, runs)`, both `(N,)`.
+    radius). Returns `(width, runs, gaps)`, each `(N,)`: `gaps` is the uncovered length
+    between the first and the last covered sample (the gaps between the children), px.
     """
     line_px = np.asarray(line_px, np.float64)
     if reach is None:
@@ -189,7 +190,10 @@ def section_profile(target: Target, line_px: np.ndarray, reach: float | None = N
         > 0.5
     )
     runs = (np.diff(vals.astype(np.int64), axis=1) == 1).sum(1) + vals[:, 0]
-    return vals.sum(1) * 0.5, runs
+    first = np.argmax(vals, axis=1)
+    last = vals.shape[1] - 1 - np.argmax(vals[:, ::-1], axis=1)
+    span = np.where(vals.any(axis=1), last - first + 1, 0)
+    return vals.sum(1) * 0.5, runs, (span - vals.sum(1)) * 0.5
 
 
 def taper_fit(t: np.ndarray, half_width: np.ndarray) -> tuple[float, float]:
@@ -262,13 +266,40 @@ def split_parameter(t_line: np.ndarray, runs: np.ndarray, hold: int = 3) -> floa
     return None
 
 
-def first_guess(target: Target, camera: Camera, children: int | None = None) -> FirstGuess:
+SPLIT_REACH = 0.2
+"""How far past the visible parting (in `t`) the opening of the gaps is read."""
+
+
+def split_extrapolated(
+    t_line: np.ndarray, gaps: np.ndarray, parted: float, shut: float
+) -> float | None:
+    """Where the children's gaps, read past the visible parting, open from: `t` or None.
+
+    The model's children start side by side and part gradually, so the drawing shows a gap
+    only some way past `u`, and further still where the line art shuts gaps narrower than
+    itself (`shut`: how much of the total gap the line hides, px). The total gap grows about
+    linearly past the parting: a straight line through it, taken back to `−shut`.
+    """
+    near = (t_line >= parted) & (t_line <= min(parted + SPLIT_REACH, 0.9)) & (gaps > 0)
+    if near.sum() < 4:
+        return None
+    slope, at = np.polyfit(t_line[near], gaps[near], 1)
+    if slope <= 0:
+        return None
+    return float((-shut - at) / slope)
+
+
+def first_guess(
+    target: Target, camera: Camera, children: int | None = None, line_shut: float = 0.0
+) -> FirstGuess:
     """The first bundle guess for `target` seen by `camera` (world units of `frame_camera`).
 
     Args:
         target: the extracted lock.
         camera: an orthographic camera of the target's frame.
         children: `q`, or None for the extraction's estimate (`target.children`, ≥ 1).
+        line_shut: the widest gap between two children that the drawing's line art hides
+            as the target shows it (px; `fit.solve.LineArt.hidden_gap`).
     """
     q = max(1, int(children if children is not None else target.children))
     scale = float(np.hypot(*camera.matrix[0, :2]))
@@ -287,7 +318,7 @@ def first_guess(target: Target, camera: Camera, children: int | None = None) -> 
     t_line = np.linspace(0.0, 1.0, len(line_px))
     m = np.asarray(camera.matrix, np.float64)
     guide_px = _curve(guide, t_line)[:, :3] @ m[:2, :3].T + m[:2, 3]
-    width_px, runs = section_profile(target, guide_px)
+    width_px, runs, gaps_px = section_profile(target, guide_px)
     u = 1.0
     if q > 1:
         # u: where the drawing's children part (the normal crosses two runs of the mask for
@@ -299,7 +330,11 @@ def first_guess(target: Target, camera: Camera, children: int | None = None) -> 
         ]
         ts = [t for t in ts if 0.12 < t < 0.97]
         if gap is not None and target.children > 1:
-            u = float(np.clip(gap - SPLIT_LEAD, 0.15, 0.9))
+            u = gap - SPLIT_LEAD
+            opened = split_extrapolated(t_line, gaps_px, gap, (q - 1) * line_shut)
+            if opened is not None:  # the gaps opened earlier than the drawing shows
+                u = max(min(u, opened), gap - 0.3)
+            u = float(np.clip(u, 0.15, 0.9))
         elif ts and target.children > 1:
             u = float(np.clip(min(ts), 0.15, 0.9))
         else:

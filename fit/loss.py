@@ -83,6 +83,8 @@ class FitData(eqx.Module):
         shape0: `(2,)` `(log a, log v)` held when `shape_free` is 0.
         shape_free: 1 to fit section and taper, 0 to hold them.
         b_over_a: section aspect `b / a`.
+        grow: pixels at this resolution by which the rendered mesh is grown (static): the
+            drawing's line art, `fit.solve.LineArt`; 0 renders the bare silhouette.
     """
 
     mask: Float[Array, "H W"]
@@ -96,6 +98,7 @@ class FitData(eqx.Module):
     shape0: Float[Array, " 2"]
     shape_free: Float[Array, ""]
     b_over_a: Float[Array, ""]
+    grow: float = eqx.field(static=True, default=0.0)
 
 
 def _logit(p):
@@ -203,7 +206,7 @@ def render(topology: Topology, params: FitParams, data: FitData, sigma, capacity
     vertices_ = vertices(topology, params, data)
     xy = project_xy(data.matrix, vertices_)
     h, w = data.mask.shape
-    settings = SilhouetteSettings(sigma, capacity=capacity)
+    settings = SilhouetteSettings(sigma, capacity=capacity, grow=data.grow)
     out = soft_silhouette(xy, jnp.asarray(mesh_faces(topology)), (w, h), settings)
     return out.image, out.needed, vertices_
 

@@ -16,6 +16,11 @@ What a single front view can tell (the comparisons allow for it):
 
 The root is given to the extraction (as `hairfit extract --root` would be): a lone bundle
 on white has no hair mass to meet, so nothing in the picture says which end is the root.
+
+The fit is told how the drawing was drawn (`fit.solve.LineArt`): a line `outline_px` wide
+outside the shape. The extraction takes the line's middle, half a line outside the true
+silhouette, and where children part the line shuts the gap between them until it is two
+lines wide (measured before the fit modelled it: the split came out ~0.1 late in `u`).
 """
 
 from __future__ import annotations
@@ -162,10 +167,13 @@ class Recovery:
 
 
 def recover(config: Configuration, renderer, settings) -> Recovery:
-    """Draw, extract, fit from the first guess, compare."""
+    """Draw, extract, fit from the first guess (told the drawing's line), compare."""
     from fit.extract import extract_lock
     from fit.init import first_guess
-    from fit.solve import fit_guess, hard_silhouette, make_data
+    from fit.solve import LineArt, fit_guess, hard_silhouette, make_data
+
+    line = LineArt(renderer.style.outline_px, outside=True)  # as `render` draws it
+    settings = dataclasses.replace(settings, line=line)
 
     picture = render(config, renderer)
     truth_mask = silhouette(config, renderer)
@@ -174,7 +182,7 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
     seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
     target = extract_lock(picture, seed=tuple(seed_px), root=tuple(root_px))
     q = config.topology.children
-    guess = first_guess(target, config.camera, children=q)
+    guess = first_guess(target, config.camera, children=q, line_shut=line.hidden_gap)
     result = fit_guess(target, config.camera, guess, settings)
     full = make_data(
         target, config.camera, max(target.image_size), result.params, settings.weights,

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
+from scipy import ndimage as ndi
 
 from fit.extract import Target
 from fit.formats import Camera, Keyframe
@@ -73,6 +74,49 @@ IOU_SIGMA = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
+class LineArt:
+    """The drawing's outline, as the fit models it (widths in the frame's pixels).
+
+    A line of `width` pixels shuts every gap between parts of the lock narrower than
+    itself: where children part, the drawing shows them joined until the gap is wider than
+    the line, and a fit of the bare silhouette puts the split late. So the fit compares the
+    mesh grown by `grow` (`SilhouetteSettings.grow`) with the target grown by `shut`, which
+    is comparing the mesh's silhouette *closed* by `shut` (grown, then shrunk back) with the
+    target: a closing is unchanged by the growing that follows it.
+
+    Attributes:
+        width: the line's width; 0: not modelled (the bare silhouette against the mask).
+        outside: the line lies outside the shape it outlines (a toon render's inverted
+            hull: the extraction, taking the line's middle, gives the shape grown by half a
+            line); False: centred on the shape's edge, as hand-drawn line art is read.
+    """
+
+    width: float = 0.0
+    outside: bool = False
+
+    def __post_init__(self):
+        if not 0.0 <= self.width < math.inf:
+            raise ValueError(f"LineArt.width must be ≥ 0 and finite, got {self.width!r}")
+
+    @property
+    def shut(self) -> float:
+        """Radius of the closing: half a line."""
+        return 0.5 * self.width
+
+    @property
+    def grow(self) -> float:
+        """How far the target's boundary lies outside the mesh's, plus the closing's radius."""
+        return self.width if self.outside else self.shut
+
+    @property
+    def hidden_gap(self) -> float:
+        """How much narrower a gap between two parts looks in the target than it is: the
+        line's middle, taken for the boundary, lies half a line inside the gap each side
+        when the line is drawn outside the shape (`fit.init.first_guess`)."""
+        return self.width if self.outside else 0.0
+
+
+@dataclasses.dataclass(frozen=True)
 class Stage:
     """One coarse-to-fine stage: the longer image side in pixels, `σ` in px², max steps."""
 
@@ -81,13 +125,16 @@ class Stage:
     steps: int
 
 
-DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 250))
+DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 800))
 """A short 128² stage that picks among the starts, then most of the steps at 256² with
 `σ` near the reported IoU's: on the synthetic frames a child is 3–8 px wide at 256², and
 the fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200
 at σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a
 multi-layer mesh thin (the soft union `1 − Π(1 − D)` of a tube's front and back faces is
-wider than one layer), so `σ` stays under a pixel from the start."""
+wider than one layer), so `σ` stays under a pixel from the start. Up to 800 steps at 256²
+(most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios move slowly once
+the outline fits, and on bundles drawn from known keyframes 250 steps left `β` 24° off
+(median), 800 steps 8° (`fit.recovery`, 20 configurations)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +146,7 @@ class SolveSettings:
         solver: `"bfgs"` or `"lm"`.
         weights: the loss weights.
         starts: `(Δβ, Δu)` offsets of the multi-start (the first stage), added to the guess.
+        line: the drawing's line art (`LineArt`; by default not modelled).
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
             early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
@@ -108,6 +156,7 @@ class SolveSettings:
     solver: str = "bfgs"
     weights: LossWeights = LossWeights()
     starts: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.15))
+    line: LineArt = LineArt()
     rtol: float = 1e-5
     atol: float = 1e-6
 
@@ -213,14 +262,20 @@ def make_data(
     shape_free: bool = True,
     b_over_a: float = 0.5,
     window: bool = False,
+    line: LineArt = LineArt(),
 ) -> FitData:
     """The `FitData` of `target` at a stage of side `size`.
 
     `window`: the `lock_window` square resized to `size × size` (the stages); else the
     whole frame with its longer side `size` (the reported IoU, at the frame's size).
+    `line`: the target grown by `line.shut` and the mesh to be grown by `line.grow`.
     """
     h, w = target.image_size
-    mask, dist = target.mask.astype(np.float32), target.distance.astype(np.float32)
+    mask, dist = target.mask, target.distance.astype(np.float32)
+    if line.shut > 0:
+        dist = dist - np.float32(line.shut)  # the signed distance to the grown boundary
+        mask = dist < 0
+    mask = mask.astype(np.float32)
     matrix = np.asarray(camera.matrix, np.float64).copy()
     if window:
         x0, y0, side = lock_window(target)
@@ -261,6 +316,7 @@ def make_data(
         shape0=f32(shape0),
         shape_free=f32(1.0 if shape_free else 0.0),
         b_over_a=f32(b_over_a),
+        grow=float(line.grow * wr / w),
     )
 
 
@@ -280,9 +336,9 @@ def _unstack(params: FitParams) -> list[FitParams]:
     return [jax.tree.map(lambda x, k=k: x[k], params) for k in range(params.u_logit.shape[0])]
 
 
-@functools.partial(jax.jit, static_argnames=("size",))
-def _pairs(xy, faces, size, sigma):
-    return pairs_needed(xy, faces, size, SilhouetteSettings(sigma))
+@functools.partial(jax.jit, static_argnames=("size", "grow"))
+def _pairs(xy, faces, size, sigma, grow=0.0):
+    return pairs_needed(xy, faces, size, SilhouetteSettings(sigma, grow=grow))
 
 
 def pairs_for(topology: Topology, params: FitParams, data: FitData, sigma: float) -> int:
@@ -296,7 +352,7 @@ def pairs_for(topology: Topology, params: FitParams, data: FitData, sigma: float
     needed = 0
     for p in _unstack(params):
         xy = _projected(topology, p, data)
-        needed = max(needed, int(_pairs(xy, faces, (w, h), jnp.float32(sigma))))
+        needed = max(needed, int(_pairs(xy, faces, (w, h), jnp.float32(sigma), data.grow)))
     return needed
 
 
@@ -474,19 +530,28 @@ def _loss_fn(topology: Topology, weights: LossWeights, capacity: int):
 # -------------------------------------------------------------------------- one frame
 
 
-def hard_silhouette(topology: Topology, params: FitParams, data: FitData) -> np.ndarray:
-    """`(H, W)` bool: the near-hard silhouette (`IOU_SIGMA`) at `data`'s size, > ½."""
+def hard_silhouette(
+    topology: Topology, params: FitParams, data: FitData, shut: float = 0.0
+) -> np.ndarray:
+    """`(H, W)` bool: the near-hard silhouette (`IOU_SIGMA`) at `data`'s size, > ½.
+
+    Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
+    as the drawing's line art would show it (gaps narrower than the line shut).
+    """
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
     faces = jnp.asarray(mesh_faces(topology))
-    capacity = _round_up(int(_pairs(xy, faces, (w, h), jnp.float32(IOU_SIGMA))))
-    return np.asarray(_hard_fn(capacity, (w, h))(xy, faces)) > 0.5
+    capacity = _round_up(int(_pairs(xy, faces, (w, h), jnp.float32(IOU_SIGMA), data.grow)))
+    mask = np.asarray(_hard_fn(capacity, (w, h), data.grow)(xy, faces)) > 0.5
+    if shut > 0:  # erosion by a disc: the nearest pixel outside is farther than `shut`
+        mask = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1] > shut
+    return mask
 
 
 @functools.cache
-def _hard_fn(capacity: int, size: tuple[int, int]):
+def _hard_fn(capacity: int, size: tuple[int, int], grow: float = 0.0):
     def fn(xy, faces):
-        settings = SilhouetteSettings(IOU_SIGMA, capacity=capacity)
+        settings = SilhouetteSettings(IOU_SIGMA, capacity=capacity, grow=grow)
         return soft_silhouette(xy, faces, size, settings).image
 
     return jax.jit(fn)
@@ -559,6 +624,7 @@ def fit_frame(
             shape_free=shape_free,
             b_over_a=b_over_a,
             window=crop,
+            line=settings.line,
         )
         solved, capacity[stage.size] = solve_stage(
             topology, batch.params, data, stage, settings, capacity.get(stage.size)
@@ -582,8 +648,9 @@ def fit_frame(
         shape0=shape0,
         shape_free=shape_free,
         b_over_a=b_over_a,
+        line=settings.line,
     )
-    mask = hard_silhouette(topology, params, full)
+    mask = hard_silhouette(topology, params, full, settings.line.shut)
     inter = np.logical_and(mask, target.mask).sum()
     union = np.logical_or(mask, target.mask).sum()
     iou = float(inter / union) if union else 1.0
@@ -615,6 +682,7 @@ def fit_guess(
 
 
 __all__ = [
+    "LineArt",
     "DEFAULT_STAGES",
     "FitResult",
     "SolveSettings",

@@ -25,6 +25,8 @@ def _run(args, capsys):
         (["fit", "a.png", "--seed", "1,2", "--children", "zero"], "--children"),
         (["fit", "a.png", "--seed", "1,2", "--children", "0"], "≥ 1"),
         (["fit", "missing.png", "--seed", "1,2"], "missing.png"),
+        (["fit", "a.png", "--seed", "1,2", "--line-width", "-1"], "--line-width"),
+        (["fit", "a.png", "--seed", "1,2", "--line-outside"], "needs --line-width"),
     ],
 )
 def test_refusals(args, message, capsys, tmp_path, monkeypatch):

@@ -21,11 +21,11 @@ CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
 SIZE = 256
 NOT_YET = (
-    "measured (hairfit bench fit, same 20 configurations): IoU median 0.974, min 0.910; "
-    "|Δu| median 0.088, max 0.21; ratio error max 0.23; β error on the 13 observable "
-    "median 25°, max 39°. The fitted u is biased late (the drawn outline closes the first "
-    "~2 px of the gap between children, and the silhouette trades u against the children's "
-    "spread) and β stays near the symmetric start β = 0"
+    "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
+    "IoU median 0.961, min 0.934; |Δu| median 0.061, max 0.18; ratio error max 0.25; β error "
+    "on the 13 observable median 8°, max 38°. Where children part the drawn outline hides "
+    "the first 4 px of the gap, so u is read from how the gap opens beyond it, and the "
+    "closed silhouette barely moves with u, β and the ratios together"
 )
 
 
@@ -40,6 +40,14 @@ def recoveries():
         return [recover(c, renderer, SolveSettings()) for c in configs]
     finally:
         renderer.release()
+
+
+def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(recoveries):
+    """The fit's bare silhouette against the true one (not the issue's bar: a floor). The
+    extraction gives the toon's outline middle, a pixel outside the bundle; fitting that
+    as the bare silhouette made every bundle too wide: true-silhouette IoU median 0.79."""
+    truth = [r.iou_truth for r in recoveries]
+    assert np.median(truth) >= 0.90 and min(truth) >= 0.80, np.round(truth, 3)
 
 
 def test_the_view_symmetries_are_allowed_for():

@@ -106,3 +106,37 @@ def test_a_lock_in_a_large_frame_is_fitted_in_a_window_around_it():
     _, _, at_256 = _fit(1)
     assert result.iou >= 0.92 and result.iou >= at_256.iou - 0.03, (result.iou, at_256.iou)
     assert abs(result.keyframe.u - at_256.keyframe.u) <= 0.05
+
+
+def test_line_art_widths():
+    from fit.solve import LineArt
+
+    assert (LineArt().grow, LineArt().shut) == (0.0, 0.0)
+    assert (LineArt(2.0).grow, LineArt(2.0).shut) == (1.0, 1.0)  # centred on the edge
+    assert (LineArt(2.0, outside=True).grow, LineArt(2.0, outside=True).shut) == (2.0, 1.0)
+    with pytest.raises(ValueError, match="width"):
+        LineArt(-1.0)
+
+
+def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
+    """Two prongs 2 px apart: a 3 px line shuts the gap, and the mesh is grown per stage."""
+    from fit.extract import target_from_mask
+    from fit.loss import LossWeights, encode
+    from fit.solve import LineArt, make_data
+
+    mask = np.zeros((64, 64), bool)
+    mask[8:20, 20:44] = True  # the trunk
+    mask[20:56, 20:31] = True  # two prongs, columns 31 and 32 between them empty
+    mask[20:56, 33:44] = True
+    target = target_from_mask(mask, root=(32.0, 8.0))
+    cam = frame_camera(target.image_size, target.root)
+    params = encode(first_guess(target, cam, children=2))
+    plain = make_data(target, cam, 64, params, LossWeights())
+    lined = make_data(target, cam, 64, params, LossWeights(), line=LineArt(3.0))
+    assert plain.grow == 0.0 and lined.grow == 1.5
+    gap = np.asarray(plain.mask)[30:50, 31:33]
+    assert gap.max() == 0.0 and np.asarray(lined.mask)[30:50, 31:33].min() == 1.0
+    grown = np.asarray(lined.mask).sum() - np.asarray(plain.mask).sum()
+    assert 100 < grown < 250  # about 1.5 px round the outline (~120 px) and the gap (40)
+    half = make_data(target, cam, 32, params, LossWeights(), line=LineArt(3.0, outside=True))
+    assert half.grow == pytest.approx(1.5)  # 3 px at the frame's size, at half the size
