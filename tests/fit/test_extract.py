@@ -380,6 +380,8 @@ def _shipped(folder: str):
 
 
 SYNTHETIC = _shipped("synthetic")
+
+
 @pytest.fixture(scope="module")
 def synthetic_results():
     out = {}
