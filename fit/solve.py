@@ -134,7 +134,7 @@ multi-layer mesh thin (the soft union `1 − Π(1 − D)` of a tube's front and 
 wider than one layer), so `σ` stays under a pixel from the start. Up to 800 steps at 256²
 (most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios move slowly once
 the outline fits, and on bundles drawn from known keyframes 250 steps left `β` 24° off
-(median), 800 steps 8° (`fit.recovery`, 20 configurations)."""
+(median), 800 steps 8° (`fit.recovery`, 20 configurations, two starts at `β = 0`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +146,10 @@ class SolveSettings:
         solver: `"bfgs"` or `"lm"`.
         weights: the loss weights.
         starts: `(Δβ, Δu)` offsets of the multi-start (the first stage), added to the guess.
+            Two at `β = 0.4` as well as two at the guess's 0: a front view draws `β` and
+            `−β` alike, so the loss is even in `β` and its slope is 0 at `β = 0`, where a
+            fit that starts there stays (20 bundles drawn from known keyframes: `β` error
+            on the observable median 8.2°, max 38° with the two at 0; 6.8°, 25° with four).
         line: the drawing's line art (`LineArt`; by default not modelled).
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
@@ -155,7 +159,12 @@ class SolveSettings:
     stages: tuple[Stage, ...] = DEFAULT_STAGES
     solver: str = "bfgs"
     weights: LossWeights = LossWeights()
-    starts: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, -0.15))
+    starts: tuple[tuple[float, float], ...] = (
+        (0.0, 0.0),
+        (0.0, -0.15),
+        (0.4, 0.0),
+        (0.4, -0.15),
+    )
     line: LineArt = LineArt()
     rtol: float = 1e-5
     atol: float = 1e-6

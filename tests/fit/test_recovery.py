@@ -22,8 +22,8 @@ CONFIGURATIONS = 8
 SIZE = 256
 NOT_YET = (
     "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
-    "IoU median 0.961, min 0.934; |Δu| median 0.061, max 0.18; ratio error max 0.25; β error "
-    "on the 13 observable median 8°, max 38°. Where children part the drawn outline hides "
+    "IoU median 0.961, min 0.934; |Δu| median 0.048, max 0.18; ratio error max 0.26; β error "
+    "on the 13 observable median 6.8°, max 25°. Where children part the drawn outline hides "
     "the first 4 px of the gap, so u is read from how the gap opens beyond it, and the "
     "closed silhouette barely moves with u, β and the ratios together"
 )
