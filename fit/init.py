@@ -271,14 +271,15 @@ SPLIT_REACH = 0.2
 
 
 def split_extrapolated(
-    t_line: np.ndarray, gaps: np.ndarray, parted: float, shut: float
+    t_line: np.ndarray, gaps: np.ndarray, parted: float, hidden: float
 ) -> float | None:
     """Where the children's gaps, read past the visible parting, open from: `t` or None.
 
     The model's children start side by side and part gradually, so the drawing shows a gap
     only some way past `u`, and further still where the line art shuts gaps narrower than
-    itself (`shut`: how much of the total gap the line hides, px). The total gap grows about
-    linearly past the parting: a straight line through it, taken back to `−shut`.
+    itself (`hidden`: how much narrower the total gap looks than it is, px). The total gap
+    grows about linearly past the parting: a straight line through it, taken back to
+    `−hidden`.
     """
     near = (t_line >= parted) & (t_line <= min(parted + SPLIT_REACH, 0.9)) & (gaps > 0)
     if near.sum() < 4:
@@ -286,11 +287,11 @@ def split_extrapolated(
     slope, at = np.polyfit(t_line[near], gaps[near], 1)
     if slope <= 0:
         return None
-    return float((-shut - at) / slope)
+    return float((-hidden - at) / slope)
 
 
 def first_guess(
-    target: Target, camera: Camera, children: int | None = None, line_shut: float = 0.0
+    target: Target, camera: Camera, children: int | None = None, hidden_gap: float = 0.0
 ) -> FirstGuess:
     """The first bundle guess for `target` seen by `camera` (world units of `frame_camera`).
 
@@ -298,8 +299,8 @@ def first_guess(
         target: the extracted lock.
         camera: an orthographic camera of the target's frame.
         children: `q`, or None for the extraction's estimate (`target.children`, ≥ 1).
-        line_shut: the widest gap between two children that the drawing's line art hides
-            as the target shows it (px; `fit.solve.LineArt.hidden_gap`).
+        hidden_gap: how much narrower than it is each gap between two children looks in
+            the target, because of the drawing's line art (px; `fit.solve.LineArt`).
     """
     q = max(1, int(children if children is not None else target.children))
     scale = float(np.hypot(*camera.matrix[0, :2]))
@@ -331,7 +332,7 @@ def first_guess(
         ts = [t for t in ts if 0.12 < t < 0.97]
         if gap is not None and target.children > 1:
             u = gap - SPLIT_LEAD
-            opened = split_extrapolated(t_line, gaps_px, gap, (q - 1) * line_shut)
+            opened = split_extrapolated(t_line, gaps_px, gap, (q - 1) * hidden_gap)
             if opened is not None:  # the gaps opened earlier than the drawing shows
                 u = max(min(u, opened), gap - 0.3)
             u = float(np.clip(u, 0.15, 0.9))

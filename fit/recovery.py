@@ -182,7 +182,7 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
     seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
     target = extract_lock(picture, seed=tuple(seed_px), root=tuple(root_px))
     q = config.topology.children
-    guess = first_guess(target, config.camera, children=q, line_shut=line.hidden_gap)
+    guess = first_guess(target, config.camera, children=q, hidden_gap=line.hidden_gap)
     result = fit_guess(target, config.camera, guess, settings)
     full = make_data(
         target, config.camera, max(target.image_size), result.params, settings.weights,

@@ -93,7 +93,7 @@ def choose_children(
     """Fit `target` with each `q` of `candidates`; the best by `1 − IoU + CHILD_PENALTY (q−1)`."""
     scores = {}
     for q in sorted(set(max(1, int(c)) for c in candidates)):
-        guess = first_guess(target, camera, children=q, line_shut=settings.line.hidden_gap)
+        guess = first_guess(target, camera, children=q, hidden_gap=settings.line.hidden_gap)
         result = fit_frame(
             target, camera, guess.topology, encode(guess), settings, b_over_a=guess.b / guess.a
         )
@@ -169,7 +169,7 @@ def fit_sequence(
         previous = _params_of_keyframe(track0.keyframes[-1], track0)
     else:
         q = children if children is not None else estimate_children(targets)
-        guess = first_guess(targets[0], camera, children=q, line_shut=settings.line.hidden_gap)
+        guess = first_guess(targets[0], camera, children=q, hidden_gap=settings.line.hidden_gap)
         topology, shape = guess.topology, (guess.a, guess.b, guess.peak, guess.exponent)
 
     reports: list[FrameReport] = []
@@ -179,7 +179,7 @@ def fit_sequence(
         first = previous is None
         if first:
             guess = first_guess(
-                target, camera, children=topology.children, line_shut=settings.line.hidden_gap
+                target, camera, children=topology.children, hidden_gap=settings.line.hidden_gap
             )
             start = encode(guess)
             b_over_a = guess.b / guess.a
@@ -200,7 +200,7 @@ def fit_sequence(
                         target,
                         camera,
                         children=topology.children,
-                        line_shut=settings.line.hidden_gap,
+                        hidden_gap=settings.line.hidden_gap,
                     )
                 )
                 start = eqx.tree_at(

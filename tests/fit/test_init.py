@@ -106,8 +106,8 @@ def test_the_split_is_taken_back_to_where_the_gaps_open():
     # Children part from t = 0.4 at 40 px per unit of t; the target shows each gap 2 px
     # narrower than it is (the line's middle) and nothing before it is 4 px wide (t = 0.5).
     gaps = np.where(t >= 0.5, 40.0 * (t - 0.4) - 2.0, 0.0)
-    assert split_extrapolated(t, gaps, 0.5, shut=2.0) == pytest.approx(0.4, abs=1e-6)
-    assert split_extrapolated(t, gaps, 0.5, shut=0.0) == pytest.approx(0.45, abs=1e-6)
+    assert split_extrapolated(t, gaps, 0.5, hidden=2.0) == pytest.approx(0.4, abs=1e-6)
+    assert split_extrapolated(t, gaps, 0.5, hidden=0.0) == pytest.approx(0.45, abs=1e-6)
     closing = np.where(t >= 0.5, 40.0 * (0.9 - t), 0.0)  # narrowing: no opening to read
-    assert split_extrapolated(t, closing, 0.5, shut=0.0) is None
-    assert split_extrapolated(t, np.zeros_like(t), 0.5, shut=0.0) is None
+    assert split_extrapolated(t, closing, 0.5, hidden=0.0) is None
+    assert split_extrapolated(t, np.zeros_like(t), 0.5, hidden=0.0) is None
