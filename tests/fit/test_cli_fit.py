@@ -51,3 +51,18 @@ def test_fit_one_frame_json(tmp_path, capsys, monkeypatch):
     kf = load_keyframes(out)
     assert kf.camera.type == "orthographic" and kf.camera.matrix[1, 1] < 0
     assert len(kf.bundles[0].keyframes) == 1 and obj["children"] == 1
+
+
+def test_fit_with_the_line_modelled(tmp_path, capsys, monkeypatch):
+    """`--line-width` reaches the fit: the fit changes, and matches the drawing as well."""
+    monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
+    frame = str(SYNTHETIC / "lock_001.png")
+    mask = str(SYNTHETIC / "lock_001_mask.png")
+    rows = {}
+    for width in ("0", "2.2"):
+        out = tmp_path / f"kf_{width}.json"
+        args = ["fit", frame, "--masks", mask, "--children", "2", "--out", str(out), "--json"]
+        code, stdout, err = _run([*args, "--line-width", width], capsys)
+        assert code == 0, err
+        (rows[width],) = json.loads(stdout)["frames"]
+    assert rows["2.2"]["iou"] >= 0.92 and rows["2.2"]["loss"] != rows["0"]["loss"]
