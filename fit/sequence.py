@@ -157,6 +157,9 @@ def fit_sequence(
             f"{camera.image_size[0]}x{camera.image_size[1]}"
         )
 
+    def guess_of(target: Target, q: int):
+        return first_guess(target, camera, children=q, hidden_gap=settings.line.hidden_gap)
+
     previous: FitParams | None = None
     if track is not None:
         topology, shape = track.topology, (track.a, track.b, track.peak, track.exponent)
@@ -169,7 +172,7 @@ def fit_sequence(
         previous = _params_of_keyframe(track0.keyframes[-1], track0)
     else:
         q = children if children is not None else estimate_children(targets)
-        guess = first_guess(targets[0], camera, children=q, hidden_gap=settings.line.hidden_gap)
+        guess = guess_of(targets[0], q)
         topology, shape = guess.topology, (guess.a, guess.b, guess.peak, guess.exponent)
 
     reports: list[FrameReport] = []
@@ -178,9 +181,7 @@ def fit_sequence(
         target = targets[k]
         first = previous is None
         if first:
-            guess = first_guess(
-                target, camera, children=topology.children, hidden_gap=settings.line.hidden_gap
-            )
+            guess = guess_of(target, topology.children)
             start = encode(guess)
             b_over_a = guess.b / guess.a
         else:
@@ -195,14 +196,7 @@ def fit_sequence(
                 # as the lock closes. Solve this frame's whole own guess beside it (the
                 # previous guide's frames turn the own guess's offsets elsewhere when the
                 # lock swings).
-                own = encode(
-                    first_guess(
-                        target,
-                        camera,
-                        children=topology.children,
-                        hidden_gap=settings.line.hidden_gap,
-                    )
-                )
+                own = encode(guess_of(target, topology.children))
                 start = eqx.tree_at(
                     lambda p: (p.u_logit, p.offsets), start, (own.u_logit, own.offsets)
                 )
