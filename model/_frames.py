@@ -18,6 +18,11 @@ from model import _bspline
 from model._stages import materialise
 
 _TINY = 1e-20
+_PARALLEL = 1e-5
+"""A blended sub-axis whose part orthogonal to the tangent is shorter than `√_PARALLEL` of
+its length (within ~0.2° of the tangent) counts as parallel to it: below that, float32
+round-off of one Gram–Schmidt step leaves a normalised `e_z` visibly off orthogonal (a
+sub-axis exactly along the tangent left `e_z = e_y`)."""
 
 # Vectors inside the frame computation are kept as their three component arrays. Normalising
 # an `(n, 3)` array broadcasts each row's norm over the row, and XLA:CPU does not fuse an
@@ -50,10 +55,11 @@ def _combine(weights: Float[Array, "n c"], points: Float[Array, "*guides c 3"]) 
     )
 
 
-def _normalised(v: Components, fallback: Components) -> Components:
-    """`v / |v|`, or `fallback` (assumed unit) where `|v|` is ~0; gradients stay finite."""
+def _normalised(v: Components, fallback: Components, floor=_TINY) -> Components:
+    """`v / |v|`, or `fallback` (assumed unit) where `|v|²` is not above `floor`; gradients
+    stay finite."""
     norm2 = _dot(v, v)
-    ok = norm2 > _TINY
+    ok = norm2 > floor
     # Double `where`: the unused branch never sees a zero norm, so its gradient is finite.
     inverse = jax.lax.rsqrt(jnp.where(ok, norm2, 1.0))
     return tuple(
@@ -120,8 +126,11 @@ def guide_frames(
     e_y = _normalised(_combine(derivative, control_points), fallback)
     centre, e_y = materialise(_stack(centre), _stack(e_y))
     e_y = _components(e_y)
-    (z,) = materialise(_stack(_orthogonal_part(_combine(basis, sub_axes), e_y)))
-    (e_z,) = materialise(_stack(_normalised(_components(z), _perpendicular(e_y))))
+    blend = _combine(basis, sub_axes)
+    z, floor = materialise(
+        _stack(_orthogonal_part(blend, e_y)), _PARALLEL * _dot(blend, blend) + _TINY
+    )
+    (e_z,) = materialise(_stack(_normalised(_components(z), _perpendicular(e_y), floor)))
     # e_x is cheap given e_y and e_z: left to fuse into whatever uses it.
     e_x = _stack(_cross(e_y, _components(e_z)))
     return centre, e_x, _stack(e_y), e_z

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from model import Topology, build_mesh, guide_frames, mesh_faces, taper, vertex_count
@@ -128,6 +128,9 @@ def test_outward_winding_and_no_degenerate_junction_faces(q, beta, u):
     guide=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=4, max_size=6),
     subs=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=6, max_size=6),
 )
+# Found by hypothesis: a sub-axis exactly along the tangent, whose orthogonal part is
+# float round-off (it gave e_z = e_y before the fallback threshold became relative).
+@example(guide=[(0, 0, 0)] * 3 + [(0, 0, 1)], subs=[(0, 0, 0)] * 3 + [(0, 0, 1)] + [(0, 0, 0)] * 2)
 def test_frames_orthonormal_right_handed(guide, subs):
     """Invariant 1 for any guide and sub-axes, degenerate ones included (coincident points)."""
     points = jnp.asarray(guide, jnp.float32)
