@@ -15,9 +15,9 @@ their steps and capacity so that they share one compile. Two solvers:
 
 Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns
 its best iterate; a non-finite result falls back to the stage's start and says so.
-Multi-start: the stages at the first size solve a few `(β, u)` starts (and alternatives,
-such as a sequence frame's own first guess beside its warm start) at once with `vmap`; the
-one of least loss goes on to the larger stages.
+Multi-start: every stage but the last solves a few `(β, u)` starts (and alternatives, such
+as a sequence frame's own first guess beside its warm start) at once with `vmap`; the one
+of least loss goes on to the last stage.
 
 The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
 sized generously from the starts (`CAPACITY_MARGIN` × the pairs they need, rounded up to a
@@ -71,6 +71,9 @@ WINDOW_ABOVE = 1.5
 `lock_window` (each stage `size × size`); others whole."""
 IOU_SIGMA = 0.02
 """`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½)."""
+CLOSING_SUPERSAMPLE = 4
+"""How many times finer each way the grid is on which `hard_silhouette` shrinks the grown
+mesh back (the line art's closing)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,16 +128,20 @@ class Stage:
     steps: int
 
 
-DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 800))
-"""A short 128² stage that picks among the starts, then most of the steps at 256² with
-`σ` near the reported IoU's: on the synthetic frames a child is 3–8 px wide at 256², and
-the fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200
-at σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a
-multi-layer mesh thin (the soft union `1 − Π(1 − D)` of a tube's front and back faces is
-wider than one layer), so `σ` stays under a pixel from the start. Up to 800 steps at 256²
-(most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios move slowly once
-the outline fits, and on bundles drawn from known keyframes 250 steps left `β` 24° off
-(median), 800 steps 8° (`fit.recovery`, 20 configurations, two starts at `β = 0`)."""
+DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 150), Stage(256, 0.02, 650))
+"""A short 128² stage, then most of the steps at 256² with `σ` near the reported IoU's; the
+starts are compared after the first 150 steps at 256² (`fit_frame`: every stage but the
+last is batched). On the synthetic frames a child is 3–8 px wide at 256², and the fit is
+bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at σ = 0.08:
+0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
+(the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
+so `σ` stays under a pixel from the start. Up to 800 steps at 256² (most fits stop at
+300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
+(250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
+Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
+the 20 bundles of `fit.recovery`, choosing after 150 steps at 256² instead gave IoU
+median 0.972 → 0.975 (≥ 0.97 on 16 of 20, from 13), `|Δu|` median 0.052 → 0.031, `β`
+on the observable median 17.8° → 13.7°, max 35° → 25°."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +152,8 @@ class SolveSettings:
         stages: the coarse-to-fine stages.
         solver: `"bfgs"` or `"lm"`.
         weights: the loss weights.
-        starts: `(Δβ, Δu)` offsets of the multi-start (the first stage), added to the guess.
+        starts: `(Δβ, Δu)` offsets of the multi-start (every stage but the last), added to
+            the guess.
             Two at `β = 0.4` as well as two at the guess's 0: a front view draws `β` and
             `−β` alike, so the loss is even in `β` and its slope is 0 at `β = 0`, where a
             fit that starts there stays (20 bundles drawn from known keyframes: `β` error
@@ -283,7 +291,7 @@ def make_data(
     mask, dist = target.mask, target.distance.astype(np.float32)
     if line.shut > 0:
         dist = dist - np.float32(line.shut)  # the signed distance to the grown boundary
-        mask = dist < 0
+        mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
     mask = mask.astype(np.float32)
     matrix = np.asarray(camera.matrix, np.float64).copy()
     if window:
@@ -545,15 +553,23 @@ def hard_silhouette(
     """`(H, W)` bool: the near-hard silhouette (`IOU_SIGMA`) at `data`'s size, > ½.
 
     Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
-    as the drawing's line art would show it (gaps narrower than the line shut).
+    as the drawing's line art would show it (gaps narrower than the line shut). The
+    shrinking is done on a grid `CLOSING_SUPERSAMPLE` × finer: shrinking the frame's own
+    pixels by a pixel leaves a diagonal edge's staircase up to half a pixel out (a lock
+    drawn from a known keyframe, fitted on its outline: IoU 0.956 measured on the frame's
+    pixels, 0.971 on the finer grid).
     """
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
+    k = CLOSING_SUPERSAMPLE if shut > 0 else 1
     faces = jnp.asarray(mesh_faces(topology))
-    capacity = _round_up(int(_pairs(xy, faces, (w, h), jnp.float32(IOU_SIGMA), data.grow)))
-    mask = np.asarray(_hard_fn(capacity, (w, h), data.grow)(xy, faces)) > 0.5
-    if shut > 0:  # erosion by a disc: the nearest pixel outside is farther than `shut`
-        mask = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1] > shut
+    xy, size, grow = xy * k, (w * k, h * k), data.grow * k
+    capacity = _round_up(int(_pairs(xy, faces, size, jnp.float32(IOU_SIGMA), grow)))
+    mask = np.asarray(_hard_fn(capacity, size, grow)(xy, faces)) > 0.5
+    if shut > 0:  # erosion by a disc: the nearest sample outside is farther than `shut`
+        inside = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+        mask = inside - 0.5 > shut * k
+        mask = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.5
     return mask
 
 
@@ -603,7 +619,7 @@ def fit_frame(
 ) -> FitResult:
     """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit).
 
-    `alternatives`: other starts solved beside `start` at the first size (batched, the one
+    `alternatives`: other starts solved beside `start` up to the last stage (batched, the one
     of least loss kept), e.g. this frame's own first guess beside a warm start.
     """
     t0 = time.perf_counter()
@@ -620,8 +636,8 @@ def fit_frame(
     # the window, at ~270 px → 256, cost 0.006-0.016 IoU).
     crop = max(target.image_size) > WINDOW_ABOVE * max(s.size for s in settings.stages)
     for k, stage in enumerate(settings.stages):
-        if len(batch.params) > 1 and stage.size != settings.stages[0].size:
-            batch = batch.best()  # the starts go on at the first size only
+        if len(batch.params) > 1 and k == len(settings.stages) - 1:
+            batch = batch.best()  # the starts go on through every stage but the last
         data = make_data(
             target,
             camera,

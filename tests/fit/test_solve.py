@@ -137,6 +137,55 @@ def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
     gap = np.asarray(plain.mask)[30:50, 31:33]
     assert gap.max() == 0.0 and np.asarray(lined.mask)[30:50, 31:33].min() == 1.0
     grown = np.asarray(lined.mask).sum() - np.asarray(plain.mask).sum()
-    assert 100 < grown < 250  # about 1.5 px round the outline (~120 px) and the gap (40)
+    # 1.5 px round the outer outline (~145 px), and the gap's 72 px: ~290 (thresholding
+    # the distance at pixel centres grew it by whole pixels: ~215)
+    assert 270 < grown < 310, grown
     half = make_data(target, cam, 32, params, LossWeights(), line=LineArt(3.0, outside=True))
     assert half.grow == pytest.approx(1.5)  # 3 px at the frame's size, at half the size
+
+
+def test_the_grown_target_keeps_its_area_to_a_fraction_of_a_pixel():
+    """A disc grown by half a line: coverage by the signed distance gives the grown disc's
+    area; thresholding it at pixel centres grew this disc by ~1.27 px (fits a fraction of
+    a pixel too wide on a diagonal lock)."""
+    from fit.extract import target_from_mask
+    from fit.loss import LossWeights, encode
+    from fit.solve import LineArt, make_data
+
+    yy, xx = np.mgrid[:96, :96] + 0.5
+    mask = (xx - 48.3) ** 2 + (yy - 47.6) ** 2 < 20.0**2
+    target = target_from_mask(mask, root=(48.0, 28.0))
+    cam = frame_camera(target.image_size, target.root)
+    params = encode(first_guess(target, cam, children=1))
+    lined = make_data(target, cam, 96, params, LossWeights(), line=LineArt(2.0))
+    area = float(np.asarray(lined.mask).sum())
+    assert area == pytest.approx(np.pi * 21.0**2, rel=0.01), (area, np.pi * 21.0**2)
+
+
+def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_rest():
+    """Grown by a whole line and shrunk by half of it, a lock with no gap narrower than the
+    line is the mesh grown by half a line (here rendered 4× finer and sharp, then averaged
+    down), on its diagonal edges too: shrinking on the frame's own pixels left a diagonal
+    edge's staircase out (IoU 0.983 here; a lock fitted to a drawing scored 0.956 for 0.99)."""
+    import cv2
+    import jax.numpy as jnp
+
+    from fit.extract import mask_iou
+    from fit.loss import LossWeights, encode
+    from fit.solve import LineArt, _projected, hard_silhouette, make_data
+    from model import SilhouetteSettings, mesh_faces, soft_silhouette
+
+    entry = manifest(SYNTHETIC)[0]  # unsplit
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    params = encode(guess)
+    h, w = target.image_size
+    data = make_data(target, cam, max(h, w), params, LossWeights(), line=LineArt(2.0, True))
+    closed = hard_silhouette(guess.topology, params, data, shut=1.0)
+
+    xy = 4 * _projected(guess.topology, params, data)
+    sharp = SilhouetteSettings(1e-3, capacity=1 << 16, grow=4.0)
+    fine = soft_silhouette(xy, jnp.asarray(mesh_faces(guess.topology)), (4 * w, 4 * h), sharp)
+    grown = cv2.resize(np.asarray(fine.image, np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    assert mask_iou(closed, grown > 0.5) >= 0.99, mask_iou(closed, grown > 0.5)
