@@ -15,9 +15,9 @@ their steps and capacity so that they share one compile. Two solvers:
 
 Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns
 its best iterate; a non-finite result falls back to the stage's start and says so.
-Multi-start: every stage but the last solves a few `(β, u)` starts (and alternatives, such
-as a sequence frame's own first guess beside its warm start) at once with `vmap`; the one
-of least loss goes on to the last stage.
+Multi-start: every stage but the last solves a few `(β, u)` starts at once with `vmap`, the
+first stage a warm start and its alternatives (a sequence frame's own first guess beside
+it); the one of least loss goes on.
 
 The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
 sized generously from the starts (`CAPACITY_MARGIN` × the pairs they need, rounded up to a
@@ -619,7 +619,7 @@ def fit_frame(
 ) -> FitResult:
     """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit).
 
-    `alternatives`: other starts solved beside `start` up to the last stage (batched, the one
+    `alternatives`: other starts solved beside `start` (batched, the one
     of least loss kept), e.g. this frame's own first guess beside a warm start.
     """
     t0 = time.perf_counter()
@@ -635,9 +635,13 @@ def fit_frame(
     # that, the whole frame, at its own resolution (measured: on the 256² synthetic frames
     # the window, at ~270 px → 256, cost 0.006-0.016 IoU).
     crop = max(target.image_size) > WINDOW_ABOVE * max(s.size for s in settings.stages)
+    # The (β, u) starts go on through every stage but the last (told apart only at 256²);
+    # a warm start and its alternatives are told apart after the first stage (a sequence
+    # frame's: the 24-frame sequence took 72 s choosing later, 31 s choosing there).
+    batched_stages = len(settings.stages) - 1 if many else 1
     for k, stage in enumerate(settings.stages):
-        if len(batch.params) > 1 and k == len(settings.stages) - 1:
-            batch = batch.best()  # the starts go on through every stage but the last
+        if len(batch.params) > 1 and k == batched_stages:
+            batch = batch.best()
         data = make_data(
             target,
             camera,
