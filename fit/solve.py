@@ -154,10 +154,13 @@ class SolveSettings:
         weights: the loss weights.
         starts: `(Δβ, Δu)` offsets of the multi-start (every stage but the last), added to
             the guess.
-            Two at `β = 0.4` as well as two at the guess's 0: a front view draws `β` and
-            `−β` alike, so the loss is even in `β` and its slope is 0 at `β = 0`, where a
-            fit that starts there stays (20 bundles drawn from known keyframes: `β` error
-            on the observable median 8.2°, max 38° with the two at 0; 6.8°, 25° with four).
+            Mostly away from the guess's `β = 0`: a front view draws `β` and `−β` alike,
+            so the loss is even in `β` and its slope is 0 at `β = 0`, where a fit that
+            starts there stays (20 bundles drawn from known keyframes: `β` error on the
+            observable median 8.2°, max 38° with two starts at 0 and none away). With the
+            starts chosen at 256², two of four at 0 won on a loss still falling from the
+            others (8 of the bundles, `β` median 15.9° with starts at 0 and 0.4; 7.5° at
+            0.25 and 0.55; 4.3° with one at 0 as well, for a bundle drawn at −3°).
         line: the drawing's line art (`LineArt`; by default not modelled).
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
@@ -169,9 +172,10 @@ class SolveSettings:
     weights: LossWeights = LossWeights()
     starts: tuple[tuple[float, float], ...] = (
         (0.0, 0.0),
-        (0.0, -0.15),
-        (0.4, 0.0),
-        (0.4, -0.15),
+        (0.25, 0.0),
+        (0.25, -0.15),
+        (0.55, 0.0),
+        (0.55, -0.15),
     )
     line: LineArt = LineArt()
     rtol: float = 1e-5

@@ -22,10 +22,9 @@ CONFIGURATIONS = 8
 SIZE = 256
 NOT_YET = (
     "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
-    "IoU median 0.961, min 0.934; |Δu| median 0.048, max 0.18; ratio error max 0.26; β error "
-    "on the 13 observable median 6.8°, max 25°. Where children part the drawn outline hides "
-    "the first 4 px of the gap, so u is read from how the gap opens beyond it, and the "
-    "closed silhouette barely moves with u, β and the ratios together"
+    "see the figures in fit/_bench_fit.py's last run and the session notes; IoU under 0.97 "
+    "on q = 3-4 bundles (children 3-5 px wide), u off where the children's offsets keep them "
+    "together past u, and β and the ratios traded inside one outline"
 )
 
 
