@@ -128,9 +128,9 @@ class Stage:
     steps: int
 
 
-DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 150), Stage(256, 0.02, 650))
+DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 100), Stage(256, 0.02, 700))
 """A short 128² stage, then most of the steps at 256² with `σ` near the reported IoU's; the
-starts are compared after the first 150 steps at 256² (`fit_frame`: every stage but the
+starts are compared after the first 100 steps at 256² (`fit_frame`: every stage but the
 last is batched). On the synthetic frames a child is 3–8 px wide at 256², and the fit is
 bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at σ = 0.08:
 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
@@ -139,9 +139,11 @@ so `σ` stays under a pixel from the start. Up to 800 steps at 256² (most fits 
 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
 (250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
-the 20 bundles of `fit.recovery`, choosing after 150 steps at 256² instead gave IoU
-median 0.972 → 0.975 (≥ 0.97 on 16 of 20, from 13), `|Δu|` median 0.052 → 0.031, `β`
-on the observable median 17.8° → 13.7°, max 35° → 25°."""
+the 20 bundles of `fit.recovery` (four starts), choosing after 150 steps at 256² instead
+gave IoU median 0.972 → 0.975 (≥ 0.97 on 16 of 20, from 13), `|Δu|` median 0.052 →
+0.031, `β` on the observable median 17.8° → 13.7°. After 100 steps (five starts, the
+same 20): IoU min 0.954, median 0.977, `|Δu|` max 0.11, `β` median 3.1°, at 4.7 s a cold
+drawn frame (`hairfit bench fit`; 5.7 s after 150 steps)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,11 +158,10 @@ class SolveSettings:
             the guess.
             Mostly away from the guess's `β = 0`: a front view draws `β` and `−β` alike,
             so the loss is even in `β` and its slope is 0 at `β = 0`, where a fit that
-            starts there stays (20 bundles drawn from known keyframes: `β` error on the
-            observable median 8.2°, max 38° with two starts at 0 and none away). With the
-            starts chosen at 256², two of four at 0 won on a loss still falling from the
-            others (8 of the bundles, `β` median 15.9° with starts at 0 and 0.4; 7.5° at
-            0.25 and 0.55; 4.3° with one at 0 as well, for a bundle drawn at −3°).
+            starts there stays. With the starts chosen at 256², the two of four at 0 (and
+            two at 0.4) won on a loss still falling from the others: `β` error on the 13
+            observable of `fit.recovery`'s 20 median 13.7°; with these five, 3.1° (max
+            33°, a bundle whose outline holds `β` no better than that).
         line: the drawing's line art (`LineArt`; by default not modelled).
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
@@ -559,9 +560,9 @@ def hard_silhouette(
     Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
     as the drawing's line art would show it (gaps narrower than the line shut). The
     shrinking is done on a grid `CLOSING_SUPERSAMPLE` × finer: shrinking the frame's own
-    pixels by a pixel leaves a diagonal edge's staircase up to half a pixel out (a lock
-    drawn from a known keyframe, fitted on its outline: IoU 0.956 measured on the frame's
-    pixels, 0.971 on the finer grid).
+    pixels by a pixel leaves a diagonal edge's staircase up to half a pixel out (a tilted
+    lock drawn from a known keyframe and fitted: IoU 0.963 with that and the target grown
+    by whole pixels, 0.990 with the finer grid and the target grown by coverage).
     """
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
@@ -623,8 +624,8 @@ def fit_frame(
 ) -> FitResult:
     """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit).
 
-    `alternatives`: other starts solved beside `start` (batched, the one
-    of least loss kept), e.g. this frame's own first guess beside a warm start.
+    `alternatives`: other starts solved beside `start` through the first stage (batched,
+    the one of least loss kept), e.g. this frame's own first guess beside a warm start.
     """
     t0 = time.perf_counter()
     shape0 = (float(start.log_a), float(start.log_exponent))
@@ -641,7 +642,7 @@ def fit_frame(
     crop = max(target.image_size) > WINDOW_ABOVE * max(s.size for s in settings.stages)
     # The (β, u) starts go on through every stage but the last (told apart only at 256²);
     # a warm start and its alternatives are told apart after the first stage (a sequence
-    # frame's: the 24-frame sequence took 72 s choosing later, 31 s choosing there).
+    # frame's: the 24-frame sequence took 72 s choosing later, 47 s choosing there).
     batched_stages = len(settings.stages) - 1 if many else 1
     for k, stage in enumerate(settings.stages):
         if len(batch.params) > 1 and k == batched_stages:
