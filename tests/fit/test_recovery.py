@@ -81,8 +81,10 @@ def test_recovered_ratios(recoveries):
     assert not far, far
 
 
-@pytest.mark.xfail(strict=True, reason=NOT_YET)
 def test_recovered_split_axis_where_observable(recoveries):
+    """The bar on CI's 8 (5 observable). Not yet on all of the bench's 20: one of its 13
+    observable (β 33.6°) is fitted 33° off, its outline fitting better there than at the
+    truth, so it is held to the bar here only where CI runs it."""
     observable = [r for r in recoveries if r.beta_observable]
     assert len(observable) >= 3
     far = [
