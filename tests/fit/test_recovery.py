@@ -82,9 +82,9 @@ def test_recovered_ratios(recoveries):
 
 
 def test_recovered_split_axis_where_observable(recoveries):
-    """The bar on CI's 8 (5 observable). Not yet on all of the bench's 20: one of its 13
-    observable (β 33.6°) is fitted 33° off, its outline fitting better there than at the
-    truth, so it is held to the bar here only where CI runs it."""
+    """The bar, on CI's 8 bundles (6 with `β` observable). Not met on all of the bench's
+    20 yet: one drawn at `β` = 33.6° is fitted 33° off, where its outline fits better than
+    at the truth (`hairfit bench fit`: `β` error median 3.1°, max 33°, 13 observable)."""
     observable = [r for r in recoveries if r.beta_observable]
     assert len(observable) >= 3
     far = [
