@@ -22,8 +22,8 @@ CONFIGURATIONS = 8
 SIZE = 256
 NOT_YET = (
     "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
-    "IoU median 0.977, min 0.954; |Δu| median 0.034, "
-    "max 0.11; ratio error max 0.25; β error on the 13 observable median 3.1°, max 33°. "
+    "IoU median 0.977, min 0.954; |Δu| median 0.034, max 0.11; ratio error max 0.25; β "
+    "error on the 13 observable median 3.1°, max 33°. "
     "Where children part the drawn outline hides the first 4 px of the gap, so u is read "
     "from how the gap opens beyond it, and β and the ratios trade inside one outline"
 )

@@ -166,7 +166,7 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     """Grown by a whole line and shrunk by half of it, a lock with no gap narrower than the
     line is the mesh grown by half a line (here rendered 4× finer and sharp, then averaged
     down), on its diagonal edges too: shrinking on the frame's own pixels left a diagonal
-    edge's staircase out (IoU 0.983 here; a lock fitted to a drawing scored 0.956 for 0.99)."""
+    edge's staircase up to half a pixel out (IoU 0.983 here)."""
     import cv2
     import jax.numpy as jnp
 
