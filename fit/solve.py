@@ -643,7 +643,7 @@ def fit_frame(
     # The (β, u) starts go on through every stage but the last (told apart only at 256²);
     # a warm start and its alternatives are told apart after the first stage (a sequence
     # frame's: the 24-frame sequence took 72 s choosing later, 47 s choosing there).
-    batched_stages = len(settings.stages) - 1 if many else 1
+    batched_stages = max(1, len(settings.stages) - 1) if many else 1
     for k, stage in enumerate(settings.stages):
         if len(batch.params) > 1 and k == batched_stages:
             batch = batch.best()
