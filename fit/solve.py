@@ -73,7 +73,9 @@ IOU_SIGMA = 0.02
 """`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½)."""
 CLOSING_SUPERSAMPLE = 4
 """How many times finer each way the grid is on which `hard_silhouette` shrinks the grown
-mesh back (the line art's closing)."""
+mesh back (the line art's closing), at most: the finer grid stays within
+`CLOSING_MAX_SAMPLES` (a 1080p frame 4× finer would be 33 M samples to render)."""
+CLOSING_MAX_SAMPLES = 1 << 22
 
 
 @dataclasses.dataclass(frozen=True)
@@ -559,14 +561,16 @@ def hard_silhouette(
 
     Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
     as the drawing's line art would show it (gaps narrower than the line shut). The
-    shrinking is done on a grid `CLOSING_SUPERSAMPLE` × finer: shrinking the frame's own
+    shrinking is done on a grid up to `CLOSING_SUPERSAMPLE` × finer: shrinking the frame's own
     pixels by a pixel leaves a diagonal edge's staircase up to half a pixel out (a tilted
     lock drawn from a known keyframe and fitted: IoU 0.963 with that and the target grown
     by whole pixels, 0.990 with the finer grid and the target grown by coverage).
     """
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
-    k = CLOSING_SUPERSAMPLE if shut > 0 else 1
+    k = 1
+    if shut > 0:
+        k = max(1, min(CLOSING_SUPERSAMPLE, math.isqrt(CLOSING_MAX_SAMPLES // (h * w))))
     faces = jnp.asarray(mesh_faces(topology))
     xy, size, grow = xy * k, (w * k, h * k), data.grow * k
     capacity = _round_up(int(_pairs(xy, faces, size, jnp.float32(IOU_SIGMA), grow)))
