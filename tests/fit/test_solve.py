@@ -52,10 +52,12 @@ def test_split_drawn_lock():
 @pytest.fixture(scope="module")
 def drawn_fits():
     # Accuracy item 2 at full size: every shipped synthetic frame (drawn in 2D, not by the
-    # model), its ground-truth mask as the target, the shipped default settings.
+    # model), its ground-truth mask as the target, the shipped stages from one start (the
+    # (β, u) starts buy β and u, not outline: min 0.9647, median 0.9876 either way; 102 s
+    # against 149 s in the suite; `hairfit bench fit` fits these 24 with every start).
     out = []
     for index, entry in enumerate(manifest(SYNTHETIC)):
-        out.append((entry, _fit(index, SolveSettings())[2]))
+        out.append((entry, _fit(index, SolveSettings(starts=((0.0, 0.0),)))[2]))
     return out
 
 
