@@ -10,7 +10,9 @@ fitter, not the extraction). Figures:
 - `solvers`: for BFGS and Levenberg–Marquardt on the same frames, median seconds and IoU
   (LM with fewer steps per stage: each of its steps costs a finite-difference Jacobian);
 - `recovery`: 20 bundles drawn by OpenGL from known keyframes (`fit.recovery`), extracted
-  and fitted at 256²: IoU, and the errors of `u`, the ratios and `β` (where observable).
+  and fitted at 256²: IoU, and the errors of `u`, the ratios and `β` (where observable);
+  `iou_of_truth_*`: the drawn keyframes themselves scored as the fits are (a fit's IoU
+  above its keyframe's means the fit bent to the extraction's errors).
 """
 
 from __future__ import annotations
@@ -128,6 +130,8 @@ def _recovery(settings: SolveSettings) -> dict:
         "iou_median": statistics.median(r.iou for r in runs),
         "iou_truth_min": min(r.iou_truth for r in runs),
         "iou_truth_median": statistics.median(r.iou_truth for r in runs),
+        "iou_of_truth_min": min(r.iou_of_truth for r in runs),
+        "iou_of_truth_median": statistics.median(r.iou_of_truth for r in runs),
         "u_error_median": statistics.median(r.u_error for r in split),
         "u_error_max": max(r.u_error for r in split),
         "ratio_error_max": max(r.ratio_error for r in split),

@@ -160,10 +160,33 @@ class Recovery:
     beta_error_deg: float
     beta_observable: bool
     seconds: float
+    iou_of_truth: float
+    """The drawn keyframe itself scored as the fit is (its closed silhouette against the
+    extraction): what the drawing, the extraction and the line model leave of the IoU bar.
+    A fit above it has bent away from the truth to match the extraction's errors."""
 
     @property
     def u_error(self) -> float:
         return abs(self.u_fitted - self.u_truth)
+
+
+def true_params(config: Configuration):
+    """The solver's parameters (`fit.loss.FitParams`) of the configuration's own keyframe."""
+    from fit.init import U_RANGE
+    from fit.loss import FitParams
+
+    pose, (lo, hi) = config.pose, U_RANGE
+    s = min(max((float(pose.u) - lo) / (hi - lo), 1e-4), 1 - 1e-4)
+    log_f = np.log(np.asarray(pose.ratios, np.float64))
+    return FitParams(
+        control_points=jnp.asarray(pose.control_points, jnp.float32),
+        u_logit=jnp.float32(math.log(s / (1 - s))),
+        ratio_logits=jnp.asarray(log_f - log_f.mean(), jnp.float32),
+        beta=jnp.float32(pose.beta),
+        offsets=jnp.asarray(np.asarray(pose.child_offsets)[:, 1:], jnp.float32),
+        log_a=jnp.float32(math.log(float(config.shape.a))),
+        log_exponent=jnp.float32(math.log(float(config.shape.exponent))),
+    )
 
 
 def recover(config: Configuration, renderer, settings) -> Recovery:
@@ -189,6 +212,11 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
         b_over_a=guess.b / guess.a,
     )  # fmt: skip
     fitted_mask = hard_silhouette(guess.topology, result.params, full)
+    truth = true_params(config)
+    b_over_a = float(config.shape.b) / float(config.shape.a)
+    drawn = make_data(target, config.camera, max(target.image_size), truth, settings.weights,
+                      b_over_a=b_over_a, line=line)  # fmt: skip
+    truth_closed = hard_silhouette(config.topology, truth, drawn, line.shut)
     beta = float(config.pose.beta)
     return Recovery(
         children=q,
@@ -202,4 +230,5 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
         beta_error_deg=beta_error_deg(result.keyframe.beta, beta),
         beta_observable=beta_observable(config, renderer),
         seconds=result.seconds,
+        iou_of_truth=_iou(truth_closed, target.mask),
     )

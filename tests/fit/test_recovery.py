@@ -24,8 +24,10 @@ NOT_YET = (
     "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
     "IoU median 0.977, min 0.954; |Δu| median 0.034, max 0.11; ratio error max 0.25; β "
     "error on the 13 observable median 3.1°, max 33°. "
-    "Where children part the drawn outline hides the first 4 px of the gap, so u is read "
-    "from how the gap opens beyond it, and β and the ratios trade inside one outline"
+    "The drawn keyframes themselves score IoU 0.938-0.988 against the extraction (four "
+    "children: 0.94-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
+    "~0.25 px out, and the fits bend to match. Where children part the drawn outline hides "
+    "the first 4 px of the gap, and β and the ratios trade inside one outline"
 )
 
 
@@ -48,6 +50,15 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
     as the bare silhouette made every bundle too wide: true-silhouette IoU median 0.79."""
     truth = [r.iou_truth for r in recoveries]
     assert np.median(truth) >= 0.90 and min(truth) >= 0.80, np.round(truth, 3)
+
+
+def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
+    """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
+    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.976 and
+    0.979 on CI's two). With children the keyframes score 0.94-0.976: the extraction puts
+    outlines ~0.25 px out, which thin children feel most (`NOT_YET`)."""
+    unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
+    assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 
 
 def test_the_view_symmetries_are_allowed_for():
