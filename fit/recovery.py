@@ -172,21 +172,17 @@ class Recovery:
 
 def true_params(config: Configuration):
     """The solver's parameters (`fit.loss.FitParams`) of the configuration's own keyframe."""
-    from fit.init import U_RANGE
-    from fit.loss import FitParams
+    from fit.init import FirstGuess
+    from fit.loss import encode
 
-    pose, (lo, hi) = config.pose, U_RANGE
-    s = min(max((float(pose.u) - lo) / (hi - lo), 1e-4), 1 - 1e-4)
-    log_f = np.log(np.asarray(pose.ratios, np.float64))
-    return FitParams(
-        control_points=jnp.asarray(pose.control_points, jnp.float32),
-        u_logit=jnp.float32(math.log(s / (1 - s))),
-        ratio_logits=jnp.asarray(log_f - log_f.mean(), jnp.float32),
-        beta=jnp.float32(pose.beta),
-        offsets=jnp.asarray(np.asarray(pose.child_offsets)[:, 1:], jnp.float32),
-        log_a=jnp.float32(math.log(float(config.shape.a))),
-        log_exponent=jnp.float32(math.log(float(config.shape.exponent))),
-    )
+    shape, pose = config.shape, config.pose
+    guess = FirstGuess(
+        topology=config.topology, a=float(shape.a), b=float(shape.b), peak=float(shape.peak),
+        exponent=float(shape.exponent), control_points=np.asarray(pose.control_points),
+        sub_axes=np.asarray(pose.sub_axes), u=float(pose.u), ratios=np.asarray(pose.ratios),
+        beta=float(pose.beta), child_offsets=np.asarray(pose.child_offsets),
+    )  # fmt: skip
+    return encode(guess)
 
 
 def recover(config: Configuration, renderer, settings) -> Recovery:
