@@ -55,7 +55,7 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
     each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.977 and
-    0.979 on CI's two). With children the keyframes score 0.94-0.976: the extraction puts
+    0.979 on CI's two). With children they score 0.938-0.976: the extraction puts
     outlines ~0.25 px out, which thin children feel most (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
