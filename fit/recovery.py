@@ -32,6 +32,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from fit.extract import mask_iou
 from fit.formats import Camera
 from fit.init import CAMERA_SCALE
 from model import Pose, Shape, Topology, build_mesh, mesh_faces
@@ -115,11 +116,6 @@ def silhouette(config: Configuration, renderer, beta: float | None = None) -> np
     )
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 1.0
-
-
 def beta_observable(config: Configuration, renderer) -> bool:
     """Whether turning `β` by the tolerance changes the drawn outline past the IoU bar."""
     if config.topology.children == 1:
@@ -127,7 +123,9 @@ def beta_observable(config: Configuration, renderer) -> bool:
     beta = float(config.pose.beta)
     step = math.radians(BETA_TOLERANCE_DEG)
     base = silhouette(config, renderer)
-    return any(_iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step))
+    return any(
+        mask_iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step)
+    )
 
 
 def beta_error_deg(fitted: float, truth: float) -> float:
@@ -217,7 +215,7 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
     return Recovery(
         children=q,
         iou=result.iou,
-        iou_truth=_iou(fitted_mask, truth_mask),
+        iou_truth=mask_iou(fitted_mask, truth_mask),
         u_truth=float(config.pose.u),
         u_fitted=float(result.keyframe.u),
         ratio_error=ratio_error(result.keyframe.ratios, np.asarray(config.pose.ratios)),
@@ -226,5 +224,5 @@ def recover(config: Configuration, renderer, settings) -> Recovery:
         beta_error_deg=beta_error_deg(result.keyframe.beta, beta),
         beta_observable=beta_observable(config, renderer),
         seconds=result.seconds,
-        iou_of_truth=_iou(truth_closed, target.mask),
+        iou_of_truth=mask_iou(truth_closed, target.mask),
     )

@@ -41,7 +41,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
 
-from fit.extract import Target
+from fit.extract import Target, mask_iou
 from fit.formats import Camera, Keyframe
 from fit.init import FirstGuess, order_tips, pixels_to_world
 from fit.loss import (
@@ -688,10 +688,7 @@ def fit_frame(
         b_over_a=b_over_a,
         line=settings.line,
     )
-    mask = hard_silhouette(topology, params, full, settings.line.shut)
-    inter = np.logical_and(mask, target.mask).sum()
-    union = np.logical_or(mask, target.mask).sum()
-    iou = float(inter / union) if union else 1.0
+    iou = mask_iou(hard_silhouette(topology, params, full, settings.line.shut), target.mask)
     shape, pose = _decode(params, full)
     keyframe = Keyframe.from_pose(0.0, pose)
     return FitResult(
