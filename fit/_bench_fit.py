@@ -12,7 +12,9 @@ fitter, not the extraction). Figures:
 - `recovery`: 20 bundles drawn by OpenGL from known keyframes (`fit.recovery`), extracted
   and fitted at 256²: IoU, and the errors of `u`, the ratios and `β` (where observable);
   `iou_of_truth_*`: the drawn keyframes themselves scored as the fits are (a fit's IoU
-  above its keyframe's means the fit bent to the extraction's errors).
+  above its keyframe's means the fit bent to the extraction's errors); `silhouette`: the
+  same errors fitting OpenGL's silhouette of each keyframe instead of its drawing (no
+  extraction, no line): what the outline alone pins down.
 """
 
 from __future__ import annotations
@@ -120,18 +122,27 @@ def _recovery(settings: SolveSettings) -> dict:
     try:
         configs = [random_configuration(rng, 1 + k % 4) for k in range(RECOVERY_CONFIGURATIONS)]
         runs = [recover(c, renderer, settings) for c in configs]
+        ideal = [recover(c, renderer, settings, drawn=False) for c in configs]
     finally:
         renderer.release()
-    split = [r for r in runs if r.children > 1]
-    observable = [r for r in runs if r.beta_observable]
     return {
         "configurations": len(runs),
-        "iou_min": min(r.iou for r in runs),
-        "iou_median": statistics.median(r.iou for r in runs),
+        **_errors(runs),
         "iou_truth_min": min(r.iou_truth for r in runs),
         "iou_truth_median": statistics.median(r.iou_truth for r in runs),
         "iou_of_truth_min": min(r.iou_of_truth for r in runs),
         "iou_of_truth_median": statistics.median(r.iou_of_truth for r in runs),
+        "silhouette": _errors(ideal),
+    }
+
+
+def _errors(runs) -> dict:
+    """IoU and parameter errors of recovered configurations (`fit.recovery.Recovery`)."""
+    split = [r for r in runs if r.children > 1]
+    observable = [r for r in runs if r.beta_observable]
+    return {
+        "iou_min": min(r.iou for r in runs),
+        "iou_median": statistics.median(r.iou for r in runs),
         "u_error_median": statistics.median(r.u_error for r in split),
         "u_error_max": max(r.u_error for r in split),
         "ratio_error_max": max(r.ratio_error for r in split),

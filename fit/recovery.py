@@ -183,21 +183,28 @@ def true_params(config: Configuration):
     return encode(guess)
 
 
-def recover(config: Configuration, renderer, settings) -> Recovery:
-    """Draw, extract, fit from the first guess (told the drawing's line), compare."""
-    from fit.extract import extract_lock
+def recover(config: Configuration, renderer, settings, drawn: bool = True) -> Recovery:
+    """Draw, extract, fit from the first guess (told the drawing's line), compare.
+
+    `drawn=False` fits OpenGL's silhouette of the keyframe itself instead (no drawing, no
+    extraction, no line): what the outline alone tells of the parameters.
+    """
+    from fit.extract import extract_lock, target_from_mask
     from fit.init import first_guess
     from fit.solve import LineArt, fit_guess, hard_silhouette, make_data
 
-    line = LineArt(renderer.style.outline_px, outside=True)  # as `render` draws it
+    # The line as `render` draws it.
+    line = LineArt(renderer.style.outline_px, outside=True) if drawn else LineArt()
     settings = dataclasses.replace(settings, line=line)
 
-    picture = render(config, renderer)
     truth_mask = silhouette(config, renderer)
     root_px = np.asarray(config.camera.matrix)[:2, 3]
-    inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
-    seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
-    target = extract_lock(picture, seed=tuple(seed_px), root=tuple(root_px))
+    if drawn:
+        inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
+        seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
+        target = extract_lock(render(config, renderer), seed=tuple(seed_px), root=tuple(root_px))
+    else:
+        target = target_from_mask(truth_mask, root=tuple(root_px))
     q = config.topology.children
     guess = first_guess(target, config.camera, children=q, hidden_gap=line.hidden_gap)
     result = fit_guess(target, config.camera, guess, settings)

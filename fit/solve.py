@@ -70,7 +70,11 @@ WINDOW_ABOVE = 1.5
 """Frames whose longer side is above this × the largest stage size are fitted in a
 `lock_window` (each stage `size × size`); others whole."""
 IOU_SIGMA = 0.02
-"""`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½)."""
+"""`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½).
+Rendered with `union="nearest"`, whose ½-level is the mesh's outline at any `σ`: the same
+pixels as OpenGL's silhouette of the keyframe (`hairfit score`, the preview). SoftRas'
+product put it ~0.18 px outside (IoU 0.947–0.98 against OpenGL's silhouette of the same
+mesh on bundles with children a few pixels wide; `model.SilhouetteSettings.union`)."""
 CLOSING_SUPERSAMPLE = 4
 """How many times finer each way the grid is on which `hard_silhouette` shrinks the grown
 mesh back (the line art's closing), at most: the finer grid stays within
@@ -585,7 +589,7 @@ def hard_silhouette(
 @functools.cache
 def _hard_fn(capacity: int, size: tuple[int, int], grow: float = 0.0):
     def fn(xy, faces):
-        settings = SilhouetteSettings(IOU_SIGMA, capacity=capacity, grow=grow)
+        settings = SilhouetteSettings(IOU_SIGMA, capacity=capacity, grow=grow, union="nearest")
         return soft_silhouette(xy, faces, size, settings).image
 
     return jax.jit(fn)

@@ -76,6 +76,20 @@ class SilhouetteSettings(eqx.Module):
             `x = s |s| / σ` with `s = δ d + grow` (0: SoftRas' `δ d² / σ` exactly). A fit
             uses it for drawn line art: a drawing's line, of a width in pixels whatever the
             depth, widens the shape it outlines and shuts gaps narrower than itself.
+        union: how the triangles' `D_k` make one image; static.
+            `"product"`: SoftRas' `A = 1 − Π_k (1 − D_k)`. Where `n` triangles meet the
+            outline (a tube's front and back faces, neighbours along it) they all have
+            the same distance outside it, and `A` passes ½ where each `D_k` is
+            `1 − 2^{−1/n}`: `√(σ · 1.7)` ≈ 0.18 px outside at σ = 0.02 for `n = 4`,
+            3–5 % of the area of a lock whose children are a few pixels wide.
+            `"nearest"`: `A = D(max_k x_k)`, the nearest triangle's, which outside the
+            mesh is the soft step of the exact distance to the union, so `A > ½` is the
+            union's pixels (what OpenGL fills) at every `σ`. Inside, a triangle measures
+            its distance only to its *contour* edges (those between a face turned to the
+            viewer and one turned away, in projection), so that the edges shared inside
+            the mesh leave no seam. No derivative (zero): `A` jumps where a pixel passes
+            from a triangle with a contour edge to a neighbour without one, which stalled
+            BFGS when a fit's loss used it; it is for near-hard silhouettes.
     """
 
     sigma: Float[Array, ""] = eqx.field(converter=_as_sigma)
@@ -83,6 +97,7 @@ class SilhouetteSettings(eqx.Module):
     capacity: int = eqx.field(static=True, default=8192)
     cutoff: float = eqx.field(static=True, default=1e-4)
     grow: float = eqx.field(static=True, default=0.0)
+    union: str = eqx.field(static=True, default="product")
 
     def __check_init__(self):
         if not isinstance(self.tile, int) or isinstance(self.tile, bool) or self.tile < 1:
@@ -99,6 +114,10 @@ class SilhouetteSettings(eqx.Module):
             raise ValueError(f"SilhouetteSettings.cutoff must be in (0, 0.5), got {self.cutoff!r}")
         if not 0.0 <= float(self.grow) < math.inf:
             raise ValueError(f"SilhouetteSettings.grow must be ≥ 0 and finite, got {self.grow!r}")
+        if self.union not in ("product", "nearest"):
+            raise ValueError(
+                f"SilhouetteSettings.union must be 'product' or 'nearest', got {self.union!r}"
+            )
         if not isinstance(self.sigma, jax.core.Tracer) and not bool(self.sigma > 0):
             raise ValueError(f"SilhouetteSettings.sigma must be > 0, got {float(self.sigma)!r}")
 
@@ -215,15 +234,23 @@ def _tile_origins(image_size, tile, dtype) -> Float[Array, "tiles 2"]:
 # ------------------------------------------------------------------ per pixel geometry
 
 
-def _geometry(tri, px, py):
+FAR = 1e6
+"""Squared distance (px²) given to a pixel inside a triangle that has no contour edge
+(`union="nearest"`): far inside, `D = 1`."""
+
+
+def _geometry(tri, px, py, contour=None):
     """`x`-ingredients for pairs: triangles (N, 3, 2) against pixels (N, P) each.
 
     Returns `(d2, inside, edge, t, qx, qy)`, each (N, P): the squared distance to the
     nearest edge, whether the pixel is strictly inside, which edge (0: v0→v1, 1: v1→v2,
     2: v2→v0), the parameter of the nearest point on it and the vector from it to the pixel.
+    With `contour` ((N, 3) bool, edge `e` from vertex `e` to `e + 1`), `d2` of a pixel
+    inside is to the nearest contour edge (`FAR` when there is none; the rest is unchanged).
     """
     best = None
     signs = []
+    d2_contour = jnp.inf
     for e in range(3):
         ax, ay = tri[:, e, 0, None], tri[:, e, 1, None]
         bx, by = tri[:, (e + 1) % 3, 0, None], tri[:, (e + 1) % 3, 1, None]
@@ -236,6 +263,8 @@ def _geometry(tri, px, py):
         qx, qy = apx - t * ex, apy - t * ey
         d2 = qx * qx + qy * qy
         signs.append(ex * apy - ey * apx)
+        if contour is not None:
+            d2_contour = jnp.minimum(d2_contour, jnp.where(contour[:, e, None], d2, jnp.inf))
         if best is None:
             best = (d2, jnp.zeros(d2.shape, jnp.int8), t, qx, qy)
         else:
@@ -250,7 +279,38 @@ def _geometry(tri, px, py):
     c0, c1, c2 = signs
     inside = ((c0 > 0) & (c1 > 0) & (c2 > 0)) | ((c0 < 0) & (c1 < 0) & (c2 < 0))
     d2, edge, t, qx, qy = best
+    if contour is not None:
+        d2 = jnp.where(inside, jnp.where(jnp.isfinite(d2_contour), d2_contour, FAR), d2)
     return d2, inside, edge, t, qx, qy
+
+
+def contour_edges(xy, faces) -> Array:
+    """`(faces, 3)` bool: edge `e` (vertex `e` → `e + 1`) of each face is a contour edge,
+    shared with a face of the other facing in projection (one turned to the viewer, one
+    away). Open edges are not: the parent tube's open end and the children's first rings
+    meet inside the bundle (`model/_mesh.py`). No derivative (the facings are discrete)."""
+    xy = jax.lax.stop_gradient(xy)
+    a, b = faces, jnp.roll(faces, -1, axis=1)
+    n = jnp.max(faces) + 1
+    key = (jnp.minimum(a, b) * n + jnp.maximum(a, b)).ravel()
+    order = jnp.argsort(key)
+    ordered = key[order]
+    same = ordered[1:] == ordered[:-1]
+    after = jnp.concatenate([same, jnp.zeros(1, bool)])
+    before = jnp.concatenate([jnp.zeros(1, bool), same])
+    slots = jnp.arange(key.shape[0])
+    partner_sorted = jnp.where(
+        after,
+        order[jnp.minimum(slots + 1, key.shape[0] - 1)],
+        jnp.where(before, order[jnp.maximum(slots - 1, 0)], -1),
+    )
+    partner = jnp.zeros_like(order).at[order].set(partner_sorted)
+    tri = xy[faces]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    facing = jnp.sign(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    own = jnp.repeat(facing, 3)
+    other = jnp.where(partner >= 0, facing[jnp.maximum(partner, 0) // 3], 0.0)
+    return (own * other < 0).reshape(faces.shape)
 
 
 def _pixels(origins, offsets, tile_id):
@@ -338,6 +398,19 @@ def _make_core(image_size, tile, x_cut, grow):
     return core
 
 
+def _nearest_image(tri_pairs, contour, sigma, tile_id, valid, image_size, tile, x_cut, grow):
+    """`A = D(max_k x_k)` per tile pixel (`union="nearest"`), without a derivative."""
+    tiles_x, tiles_y = _grid(image_size, tile)
+    origins = _tile_origins(image_size, tile, tri_pairs.dtype)
+    offsets = _tile_offsets(tile, tri_pairs.dtype)
+    px, py = _pixels(origins, offsets, tile_id)
+    d2, inside, *_ = _geometry(tri_pairs, px, py, contour)
+    x, _ = _x(d2, inside, sigma, grow)
+    x = jnp.where((x >= x_cut) & valid[:, None], x, -jnp.inf)
+    top = jax.ops.segment_max(x, tile_id, num_segments=tiles_x * tiles_y)  # −inf: no pair
+    return jax.nn.sigmoid(top)
+
+
 def _untile(a, image_size, tile):
     width, height = image_size
     tiles_x, tiles_y = _grid(image_size, tile)
@@ -404,9 +477,16 @@ def soft_silhouette(
         settings.tile,
         settings.capacity,
     )
-    core = _make_core(image_size, settings.tile, settings.x_cut, settings.grow)
-    tri_pairs, tile_id, valid = jax.lax.optimization_barrier((tri[k], tile_id, valid))
-    tiled = core(tri_pairs, sigma, tile_id, valid)
+    if settings.union == "nearest":
+        tiled = _nearest_image(
+            jax.lax.stop_gradient(tri[k]), contour_edges(xy, faces)[k],
+            jax.lax.stop_gradient(sigma), tile_id, valid, image_size, settings.tile,
+            settings.x_cut, settings.grow,
+        )  # fmt: skip
+    else:
+        core = _make_core(image_size, settings.tile, settings.x_cut, settings.grow)
+        tri_pairs, tile_id, valid = jax.lax.optimization_barrier((tri[k], tile_id, valid))
+        tiled = core(tri_pairs, sigma, tile_id, valid)
     image = _untile(tiled, image_size, settings.tile)
     overflow = jnp.maximum(needed - settings.capacity, 0)
     return SilhouetteResult(image=image, needed=needed, overflow=overflow)

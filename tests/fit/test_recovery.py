@@ -22,12 +22,14 @@ CONFIGURATIONS = 8
 SIZE = 256
 NOT_YET = (
     "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
-    "IoU median 0.977, min 0.954; |Δu| median 0.034, max 0.11; ratio error max 0.25; β "
+    "IoU median 0.971, min 0.945; |Δu| median 0.034, max 0.11; ratio error max 0.25; β "
     "error on the 13 observable median 3.1°, max 33°. "
-    "The drawn keyframes themselves score IoU 0.938-0.988 against the extraction (four "
-    "children: 0.94-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
-    "~0.25 px out, and the fits bend to match. Where children part the drawn outline hides "
-    "the first 4 px of the gap, and β and the ratios trade inside one outline"
+    "The drawn keyframes themselves score IoU 0.932-0.984 against the extraction (four "
+    "children: 0.93-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
+    "~0.25 px out, and the loss (SoftRas' product, ½ ~0.18 px outside a tube's outline) "
+    "wants the mesh thinner than it is. Where children part the drawn outline hides "
+    "the first 4 px of the gap, and β and the ratios trade inside one outline: fitted to "
+    "the true silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°"
 )
 
 
@@ -47,18 +49,52 @@ def recoveries():
 def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(recoveries):
     """The fit's bare silhouette against the true one (not the issue's bar: a floor). The
     extraction gives the toon's outline middle, a pixel outside the bundle; fitting that
-    as the bare silhouette made every bundle too wide: true-silhouette IoU median 0.79."""
+    as the bare silhouette made every bundle too wide: true-silhouette IoU median 0.79.
+    Measured with the exact near-hard silhouette (`fit.solve.IOU_SIGMA`): median 0.975,
+    min 0.925 on CI's 8 (SoftRas' product, ~0.18 px fat, gave 0.953 and 0.915)."""
     truth = [r.iou_truth for r in recoveries]
-    assert np.median(truth) >= 0.90 and min(truth) >= 0.80, np.round(truth, 3)
+    assert np.median(truth) >= 0.96 and min(truth) >= 0.90, np.round(truth, 3)
 
 
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
-    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.977 and
-    0.979 on CI's two). With children they score 0.938-0.976: the extraction puts
+    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.974 and
+    0.976 on CI's two). With children they score 0.933-0.971: the extraction puts
     outlines ~0.25 px out, which thin children feel most (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
+
+
+@pytest.fixture(scope="module")
+def own_silhouette():
+    """An unsplit bundle fitted to OpenGL's silhouette of its keyframe (`drawn=False`: no
+    drawing, no extraction, no line)."""
+    from fit._toon import ToonRenderer
+
+    config = random_configuration(np.random.default_rng(2026), 1, SIZE)
+    renderer = ToonRenderer()
+    try:
+        return recover(config, renderer, SolveSettings(), drawn=False)
+    finally:
+        renderer.release()
+
+
+def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
+    """The reported IoU's silhouette (`union="nearest"`) of the true keyframe against
+    OpenGL's: 0.9985 here, 0.988–0.9996 on the bench's 20 (SoftRas' product, ½ outside
+    the outline, gave 0.947–0.98 on the same meshes)."""
+    assert own_silhouette.iou_of_truth >= 0.995
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the loss's soft silhouette (SoftRas' product) passes ½ ~0.15 px outside a tube's "
+    "outline, so the fit comes out thin: IoU 0.984 here, 0.90-0.984 on the bench's 20 "
+    "(recovery.silhouette); growing the loss's target by that much instead gave 0.989 "
+    "here and 0.96-0.98 where four children had 0.90-0.92, but fits to drawings worse "
+    "while the extraction is ~0.25 px fat"
+))  # fmt: skip
+def test_a_keyframe_fitted_to_its_own_silhouette_matches_it(own_silhouette):
+    assert own_silhouette.iou >= 0.99, own_silhouette.iou
 
 
 def test_the_view_symmetries_are_allowed_for():

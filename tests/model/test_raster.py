@@ -276,6 +276,53 @@ def test_an_edge_shared_by_two_triangles_is_a_seam():
     assert float(out.image[1, 2]) == pytest.approx(0.75, abs=1e-6)
 
 
+# ------------------------------------------------------------ union="nearest"
+
+
+def hard_coverage(xy, faces, image_size):
+    """(H, W) bool: pixel centres strictly inside any triangle (what OpenGL fills)."""
+    width, height = image_size
+    j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    p = np.stack([j.ravel(), i.ravel()], -1)[:, None, :]
+    tri = np.asarray(xy, np.float64)[np.asarray(faces)][None]
+    signs = []
+    for e in range(3):
+        a, b = tri[..., e, :], tri[..., (e + 1) % 3, :]
+        signs.append((b - a)[..., 0] * (p - a)[..., 1] - (b - a)[..., 1] * (p - a)[..., 0])
+    c = np.stack(signs)
+    inside = np.all(c > 0, axis=0) | np.all(c < 0, axis=0)
+    return inside.any(axis=1).reshape(height, width)
+
+
+@pytest.fixture(scope="module")
+def lock_mesh():
+    """A three-child lock at 128² (thin children: a few pixels wide)."""
+    return thesis_mesh("fig3_1c1_q3", 128)
+
+
+@pytest.mark.parametrize("sigma", [0.02, 0.3])
+def test_the_nearest_union_is_half_on_the_mesh_outline(lock_mesh, sigma):
+    xy, faces = lock_mesh
+    hard = hard_coverage(xy, faces, (128, 128))
+    nearest = render(
+        xy, faces, (128, 128), SilhouetteSettings(sigma, capacity=1 << 14, union="nearest")
+    )
+    product = render(xy, faces, (128, 128), SilhouetteSettings(sigma, capacity=1 << 14))
+    assert iou(np.asarray(nearest.image) > 0.5, hard) > 0.998
+    # SoftRas' product passes ½ outside the outline, where several faces meet it.
+    assert (np.asarray(product.image) > 0.5).sum() > 1.02 * hard.sum()
+
+
+def test_the_nearest_union_leaves_no_seam_inside(lock_mesh):
+    from scipy import ndimage as ndi
+
+    xy, faces = lock_mesh
+    deep = ndi.binary_erosion(hard_coverage(xy, faces, (128, 128)), iterations=2)
+    out = render(xy, faces, (128, 128), SilhouetteSettings(0.3, capacity=1 << 14, union="nearest"))
+    assert deep.sum() > 200
+    assert float(np.asarray(out.image)[deep].min()) > 0.99
+
+
 # -------------------------------------------------------------- overflow and capacity
 
 
@@ -329,6 +376,7 @@ def test_sigma_schedule_goes_from_blurry_to_sharp():
         (lambda: SilhouetteSettings(1.0, capacity=2.5), "capacity"),
         (lambda: SilhouetteSettings(1.0, cutoff=0.7), "cutoff"),
         (lambda: SilhouetteSettings(1.0, grow=-1.0), "grow"),
+        (lambda: SilhouetteSettings(1.0, union="max"), "union"),
         (
             lambda: soft_silhouette(
                 jnp.zeros((3, 3)), jnp.zeros((1, 3), int), (8, 8), SilhouetteSettings(1.0)
