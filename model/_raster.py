@@ -458,7 +458,8 @@ def soft_silhouette(
         `SilhouetteResult` with `image` `(height, width)` in `[0, 1]`. Check `overflow`:
         when it is not 0, pairs were dropped and the image is wrong; render again with
         `capacity ≥ needed` (`soft_silhouette_auto` does). Differentiable in `xy` and
-        `settings.sigma`; `jit` and `vmap` work (tested over vertices: bundles, frames).
+        `settings.sigma` with `union="product"` (`"nearest"` has no derivative); `jit`
+        and `vmap` work (tested over vertices: bundles, frames).
 
     Example:
         >>> import jax.numpy as jnp
