@@ -280,18 +280,9 @@ def test_an_edge_shared_by_two_triangles_is_a_seam():
 
 
 def hard_coverage(xy, faces, image_size):
-    """(H, W) bool: pixel centres strictly inside any triangle (what OpenGL fills)."""
-    width, height = image_size
-    j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    p = np.stack([j.ravel(), i.ravel()], -1)[:, None, :]
-    tri = np.asarray(xy, np.float64)[np.asarray(faces)][None]
-    signs = []
-    for e in range(3):
-        a, b = tri[..., e, :], tri[..., (e + 1) % 3, :]
-        signs.append((b - a)[..., 0] * (p - a)[..., 1] - (b - a)[..., 1] * (p - a)[..., 0])
-    c = np.stack(signs)
-    inside = np.all(c > 0, axis=0) | np.all(c < 0, axis=0)
-    return inside.any(axis=1).reshape(height, width)
+    """(H, W) bool: pixel centres strictly inside any triangle (what OpenGL fills): the
+    reference at a σ so small that every `D` is 0 or 1."""
+    return np.asarray(reference_silhouette(jnp.asarray(xy), faces, image_size, 1e-9)) > 0.5
 
 
 @pytest.fixture(scope="module")
