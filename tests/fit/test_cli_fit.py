@@ -56,12 +56,14 @@ def test_fit_one_frame_json(tmp_path, capsys, monkeypatch):
 def test_fit_with_the_line_modelled(tmp_path, capsys, monkeypatch):
     """`--line-width` reaches the fit: the fit changes, and matches the drawing as well."""
     monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
-    frame = str(SYNTHETIC / "lock_001.png")
-    mask = str(SYNTHETIC / "lock_001_mask.png")
+    # The unsplit lock of the test above: one start (no multi-start), and the plain fit's
+    # compiled functions are that test's.
+    frame = str(SYNTHETIC / "lock_000.png")
+    mask = str(SYNTHETIC / "lock_000_mask.png")
     rows = {}
     for width in ("0", "2.2"):
         out = tmp_path / f"kf_{width}.json"
-        args = ["fit", frame, "--masks", mask, "--children", "2", "--out", str(out), "--json"]
+        args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
         code, stdout, err = _run([*args, "--line-width", width], capsys)
         assert code == 0, err
         (rows[width],) = json.loads(stdout)["frames"]

@@ -51,7 +51,6 @@ def check(bundle, name, direction_seed=0, side="central"):
     f = lambda shape, pose: value_fn(shape, pose, weights)  # noqa: E731
     grad_shape, grad_pose = grad_fn(shape, pose, weights)
     get = PARAMETERS[name]
-    grad_shape, grad_pose = jax.grad(f, argnums=(0, 1))(shape, pose)
     grad = get((None, grad_shape, grad_pose))
     assert bool(jnp.all(jnp.isfinite(grad))), f"non-finite gradient for {name}"
     value = get(bundle)
