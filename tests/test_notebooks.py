@@ -7,6 +7,10 @@ import nbclient
 import nbformat
 import pytest
 
+# Run in a pytest process of their own, not in xdist's workers: in one of three parallel
+# runs a kernel stopped answering for 8 minutes (both sides idle, cause unknown).
+pytestmark = pytest.mark.notebook
+
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
 
