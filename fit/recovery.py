@@ -158,6 +158,9 @@ class Recovery:
     beta_error_deg: float
     beta_observable: bool
     seconds: float
+    loss: float
+    """The fit's final-stage loss (compare a fit from the truth with one from the guess: a
+    lower loss from the truth means the fit from the guess stopped in another basin)."""
     iou_of_truth: float
     """The drawn keyframe itself scored as the fit is (its closed silhouette against the
     extraction): what the drawing, the extraction and the line model leave of the IoU bar.
@@ -183,15 +186,23 @@ def true_params(config: Configuration):
     return encode(guess)
 
 
-def recover(config: Configuration, renderer, settings, drawn: bool = True) -> Recovery:
+def recover(
+    config: Configuration, renderer, settings, drawn: bool = True, start: str = "guess"
+) -> Recovery:
     """Draw, extract, fit from the first guess (told the drawing's line), compare.
 
     `drawn=False` fits OpenGL's silhouette of the keyframe itself instead (no drawing, no
     extraction, no line): what the outline alone tells of the parameters.
+    `start="truth"` fits from the keyframe itself (one start) instead of the first guess:
+    where the loss's minimum near the truth lies, and whether the fit from the guess found
+    its basin (`Recovery.loss`).
     """
     from fit.extract import extract_lock, target_from_mask
     from fit.init import first_guess
-    from fit.solve import LineArt, fit_guess, hard_silhouette, make_data
+    from fit.solve import LineArt, fit_frame, fit_guess, hard_silhouette, make_data
+
+    if start not in ("guess", "truth"):
+        raise ValueError(f"start must be 'guess' or 'truth', got {start!r}")
 
     # The line as `render` draws it.
     line = LineArt(renderer.style.outline_px, outside=True) if drawn else LineArt()
@@ -206,18 +217,28 @@ def recover(config: Configuration, renderer, settings, drawn: bool = True) -> Re
     else:
         target = target_from_mask(truth_mask, root=tuple(root_px))
     q = config.topology.children
-    guess = first_guess(target, config.camera, children=q, hidden_gap=line.hidden_gap)
-    result = fit_guess(target, config.camera, guess, settings)
+    truth = true_params(config)
+    true_b_over_a = float(config.shape.b) / float(config.shape.a)
+    if start == "truth":
+        topology, b_over_a = config.topology, true_b_over_a
+        result = fit_frame(
+            target, config.camera, topology, truth, settings, b_over_a=b_over_a,
+            multistart=False,
+        )  # fmt: skip
+    else:
+        guess = first_guess(target, config.camera, children=q, hidden_gap=line.hidden_gap)
+        topology, b_over_a = guess.topology, guess.b / guess.a
+        result = fit_guess(target, config.camera, guess, settings)
     full = make_data(
         target, config.camera, max(target.image_size), result.params, settings.weights,
-        b_over_a=guess.b / guess.a,
+        b_over_a=b_over_a,
     )  # fmt: skip
-    fitted_mask = hard_silhouette(guess.topology, result.params, full)
-    truth = true_params(config)
-    b_over_a = float(config.shape.b) / float(config.shape.a)
-    drawn = make_data(target, config.camera, max(target.image_size), truth, settings.weights,
-                      b_over_a=b_over_a, line=line)  # fmt: skip
-    truth_closed = hard_silhouette(config.topology, truth, drawn, line.shut)
+    fitted_mask = hard_silhouette(topology, result.params, full)
+    truth_data = make_data(
+        target, config.camera, max(target.image_size), truth, settings.weights,
+        b_over_a=true_b_over_a, line=line,
+    )  # fmt: skip
+    truth_closed = hard_silhouette(config.topology, truth, truth_data, line.shut)
     beta = float(config.pose.beta)
     return Recovery(
         children=q,
@@ -231,5 +252,6 @@ def recover(config: Configuration, renderer, settings, drawn: bool = True) -> Re
         beta_error_deg=beta_error_deg(result.keyframe.beta, beta),
         beta_observable=beta_observable(config, renderer),
         seconds=result.seconds,
+        loss=result.loss,
         iou_of_truth=mask_iou(truth_closed, target.mask),
     )

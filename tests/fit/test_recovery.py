@@ -15,7 +15,7 @@ from fit.recovery import (
     ratio_error,
     recover,
 )
-from fit.solve import SolveSettings
+from fit.solve import SolveSettings, Stage
 
 CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
@@ -95,6 +95,25 @@ def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
 ))  # fmt: skip
 def test_a_keyframe_fitted_to_its_own_silhouette_matches_it(own_silhouette):
     assert own_silhouette.iou >= 0.99, own_silhouette.iou
+
+
+def test_a_fit_from_the_truth_starts_at_the_keyframe():
+    """`recover(start="truth")` (where the loss's minimum near the truth lies): with no
+    steps the fit is the keyframe, scored exactly as the keyframe itself is."""
+    from fit._toon import ToonRenderer
+
+    config = random_configuration(np.random.default_rng(2026), 2, SIZE)
+    renderer = ToonRenderer()
+    try:
+        with pytest.raises(ValueError, match="start"):
+            recover(config, renderer, SolveSettings(), start="truths")
+        still = SolveSettings(stages=(Stage(SIZE, 0.02, 0),))
+        r = recover(config, renderer, still, start="truth")
+    finally:
+        renderer.release()
+    assert r.iou == pytest.approx(r.iou_of_truth, abs=1e-12) and r.iou_of_truth > 0.9
+    assert r.u_error < 1e-5 and r.ratio_error < 1e-5 and r.beta_error_deg < 1e-3
+    assert np.isfinite(r.loss) and r.loss > 0
 
 
 def test_the_view_symmetries_are_allowed_for():
