@@ -29,21 +29,26 @@ NOT_YET = (
     "~0.25 px out, and the loss (SoftRas' product, ½ ~0.18 px outside a tube's outline) "
     "wants the mesh thinner than it is. Where children part the drawn outline hides "
     "the first 4 px of the gap, and β and the ratios trade inside one outline: fitted to "
-    "the true silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°"
+    "the true silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°. "
+    "Removing both biases (tried) fits outlines closer (median 0.979) and u and β worse "
+    "(β median 8-11°): the split needs evidence beyond the outline"
 )
 
 
 @pytest.fixture(scope="module")
-def recoveries():
+def renderer():
     from fit._toon import ToonRenderer
 
-    rng = np.random.default_rng(2026)
     renderer = ToonRenderer()
+    yield renderer
+    renderer.release()
+
+
+@pytest.fixture(scope="module")
+def recoveries(renderer):
+    rng = np.random.default_rng(2026)
     configs = [random_configuration(rng, 1 + k % 4, SIZE) for k in range(CONFIGURATIONS)]
-    try:
-        return [recover(c, renderer, SolveSettings()) for c in configs]
-    finally:
-        renderer.release()
+    return [recover(c, renderer, SolveSettings()) for c in configs]
 
 
 def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(recoveries):
@@ -66,17 +71,11 @@ def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(
 
 
 @pytest.fixture(scope="module")
-def own_silhouette():
+def own_silhouette(renderer):
     """An unsplit bundle fitted to OpenGL's silhouette of its keyframe (`drawn=False`: no
     drawing, no extraction, no line)."""
-    from fit._toon import ToonRenderer
-
     config = random_configuration(np.random.default_rng(2026), 1, SIZE)
-    renderer = ToonRenderer()
-    try:
-        return recover(config, renderer, SolveSettings(), drawn=False)
-    finally:
-        renderer.release()
+    return recover(config, renderer, SolveSettings(), drawn=False)
 
 
 def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
@@ -97,20 +96,13 @@ def test_a_keyframe_fitted_to_its_own_silhouette_matches_it(own_silhouette):
     assert own_silhouette.iou >= 0.99, own_silhouette.iou
 
 
-def test_a_fit_from_the_truth_starts_at_the_keyframe():
+def test_a_fit_from_the_truth_starts_at_the_keyframe(renderer):
     """`recover(start="truth")` (where the loss's minimum near the truth lies): with no
     steps the fit is the keyframe, scored exactly as the keyframe itself is."""
-    from fit._toon import ToonRenderer
-
     config = random_configuration(np.random.default_rng(2026), 2, SIZE)
-    renderer = ToonRenderer()
-    try:
-        with pytest.raises(ValueError, match="start"):
-            recover(config, renderer, SolveSettings(), start="truths")
-        still = SolveSettings(stages=(Stage(SIZE, 0.02, 0),))
-        r = recover(config, renderer, still, start="truth")
-    finally:
-        renderer.release()
+    with pytest.raises(ValueError, match="start"):
+        recover(config, renderer, SolveSettings(), start="truths")
+    r = recover(config, renderer, SolveSettings(stages=(Stage(SIZE, 0.02, 0),)), start="truth")
     assert r.iou == pytest.approx(r.iou_of_truth, abs=1e-12) and r.iou_of_truth > 0.9
     assert r.u_error < 1e-5 and r.ratio_error < 1e-5 and r.beta_error_deg < 1e-3
     assert np.isfinite(r.loss) and r.loss > 0
