@@ -333,12 +333,17 @@ def _x(d2, inside, sigma, grow):
     return s * jnp.abs(s) / sigma, ratio
 
 
+def _pair_x(tri_pairs, tile_id, valid, sigma, origins, offsets, x_cut, grow, contour=None):
+    """`x` per pair and pixel (N, P), and which of them count (above the cut-off, valid)."""
+    px, py = _pixels(origins, offsets, tile_id)
+    d2, inside, *_ = _geometry(tri_pairs, px, py, contour)
+    x, _ = _x(d2, inside, sigma, grow)
+    return x, (x >= x_cut) & valid[:, None]
+
+
 def _log_transmittance(tri_pairs, tile_id, valid, sigma, origins, offsets, tiles, x_cut, grow):
     """`S = Σ softplus(x_k)` per tile pixel (tiles, P), and nothing else."""
-    px, py = _pixels(origins, offsets, tile_id)
-    d2, inside, *_ = _geometry(tri_pairs, px, py)
-    x, _ = _x(d2, inside, sigma, grow)
-    keep = (x >= x_cut) & valid[:, None]
+    x, keep = _pair_x(tri_pairs, tile_id, valid, sigma, origins, offsets, x_cut, grow)
     terms = jnp.where(keep, jax.nn.softplus(x), 0.0)
     return jax.ops.segment_sum(terms, tile_id, num_segments=tiles)
 
@@ -403,10 +408,8 @@ def _nearest_image(tri_pairs, contour, sigma, tile_id, valid, image_size, tile, 
     tiles_x, tiles_y = _grid(image_size, tile)
     origins = _tile_origins(image_size, tile, tri_pairs.dtype)
     offsets = _tile_offsets(tile, tri_pairs.dtype)
-    px, py = _pixels(origins, offsets, tile_id)
-    d2, inside, *_ = _geometry(tri_pairs, px, py, contour)
-    x, _ = _x(d2, inside, sigma, grow)
-    x = jnp.where((x >= x_cut) & valid[:, None], x, -jnp.inf)
+    x, keep = _pair_x(tri_pairs, tile_id, valid, sigma, origins, offsets, x_cut, grow, contour)
+    x = jnp.where(keep, x, -jnp.inf)
     top = jax.ops.segment_max(x, tile_id, num_segments=tiles_x * tiles_y)  # −inf: no pair
     return jax.nn.sigmoid(top)
 
