@@ -107,7 +107,7 @@ def guide_frames(
     no tangent (coincident control points), `e_y` is `tangent_fallback` (default: the
     root-to-tip direction, or `-y` if that is zero too). Computed in three stages
     (`materialise`, one kernel each): centre and `e_y`; the blended sub-axis' part
-    orthogonal to `e_y` (two Gram–Schmidt steps); `e_z`, that part normalised. (With the first two in one stage,
+    orthogonal to `e_y`; `e_z`, that part normalised. (With the first two in one stage,
     every element of the second re-evaluated `e_y` and its norm.)
     """
     c = control_points.shape[-2]
@@ -127,11 +127,8 @@ def guide_frames(
     centre, e_y = materialise(_stack(centre), _stack(e_y))
     e_y = _components(e_y)
     blend = _combine(basis, sub_axes)
-    # Twice: near `_PARALLEL` one float32 step leaves `z` off orthogonal by round-off of
-    # `|blend|`, up to 2e-5 of `|z|` (found by hypothesis); the second removes it.
     z, floor = materialise(
-        _stack(_orthogonal_part(_orthogonal_part(blend, e_y), e_y)),
-        _PARALLEL * _dot(blend, blend) + _TINY,
+        _stack(_orthogonal_part(blend, e_y)), _PARALLEL * _dot(blend, blend) + _TINY
     )
     (e_z,) = materialise(_stack(_normalised(_components(z), _perpendicular(e_y), floor)))
     # e_x is cheap given e_y and e_z: left to fuse into whatever uses it.
