@@ -123,14 +123,16 @@ def test_outward_winding_and_no_degenerate_junction_faces(q, beta, u):
 # ------------------------------------------------------------------ §7 invariants
 
 
-# Derandomized: CI once drew a sub-axis just outside `_PARALLEL` of the tangent where one
-# float32 Gram–Schmidt step leaves e_y · e_z = −2.04e-5 (tolerance 2e-5; session 8's note
-# has the example). A second step fixes it but moves every fit's trajectory, and the
-# recovery tests with it: not a change to make in passing.
-@settings(max_examples=25, deadline=None, derandomize=True)
+@settings(max_examples=25, deadline=None)
 @given(
     guide=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=4, max_size=6),
     subs=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=6, max_size=6),
+)
+# Found by hypothesis in CI: a blended sub-axis just outside the old `_PARALLEL` (1e-5) of
+# the tangent, where one float32 Gram–Schmidt step left e_y · e_z = −2.04e-5.
+@example(
+    guide=[(0.0, -1.0, -0.703125), (0.78125, 0.3125, -0.78125), (0.0, 1.0, -0.375), (0, 0, 0)],
+    subs=[(-0.390625, -0.84375, 0.0), (-1.0, -0.625, 0.3125)] + [(0, 0, 0)] * 4,
 )
 # Found by hypothesis: a sub-axis exactly along the tangent, whose orthogonal part is
 # float round-off (it gave e_z = e_y before the fallback threshold became relative).
