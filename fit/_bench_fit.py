@@ -14,7 +14,9 @@ fitter, not the extraction). Figures:
   `iou_of_truth_*`: the drawn keyframes themselves scored as the fits are (a fit's IoU
   above its keyframe's means the fit bent to the extraction's errors); `silhouette`: the
   same errors fitting OpenGL's silhouette of each keyframe instead of its drawing (no
-  extraction, no line): what the outline alone pins down.
+  extraction, no line): what the outline alone pins down; `inside_difference_median`: each
+  split fit's toon render against the drawing inside the bundle (mean |ΔRGB|,
+  `fit.recovery.inside_difference`: the inner lines and tones, which the fit does not use).
 """
 
 from __future__ import annotations
@@ -151,4 +153,6 @@ def _errors(runs) -> dict:
         if observable
         else None,
         "beta_error_deg_max": max((r.beta_error_deg for r in observable), default=None),
+        "inside_difference_median": statistics.median(r.inside_difference for r in split),
+        "inside_difference_max": max(r.inside_difference for r in split),
     }

@@ -17,6 +17,12 @@ What a single front view can tell (the comparisons allow for it):
 The root is given to the extraction (as `hairfit extract --root` would be): a lone bundle
 on white has no hair mass to meet, so nothing in the picture says which end is the root.
 
+What the outline leaves open the drawing's inside shows: where one child passes in front of
+another the toon draws the nearer one's outline across the farther one, and the tones
+follow the surface. The fit uses only the outline; `inside_difference` scores its toon
+render against the drawing inside the lock (`Recovery.inside_difference`), so a fit in the
+wrong basin can be told from one near the truth by evidence it did not use.
+
 The fit is told how the drawing was drawn (`fit.solve.LineArt`): a line `outline_px` wide
 outside the shape. The extraction takes the line's middle, half a line outside the true
 silhouette, and where children part the line shuts the gap between them until it is two
@@ -116,6 +122,16 @@ def silhouette(config: Configuration, renderer, beta: float | None = None) -> np
     )
 
 
+def inside_difference(drawing, rendered, region) -> float:
+    """Mean absolute RGB difference (0–255) of two drawings of a lock inside `region`
+    (`(H, W)` bool: the bundle's own silhouette, which a toon outline, drawn outside the
+    shape, enters only at its edge pixels): the inner lines (drawn where a part passes in
+    front of another) and the tones, which the outline does not show."""
+    region = np.asarray(region, bool)
+    diff = np.abs(drawing[..., :3].astype(np.float64) - rendered[..., :3].astype(np.float64))
+    return float(diff[region].mean()) if region.any() else 0.0
+
+
 def beta_observable(config: Configuration, renderer) -> bool:
     """Whether turning `β` by the tolerance changes the drawn outline past the IoU bar."""
     if config.topology.children == 1:
@@ -165,6 +181,9 @@ class Recovery:
     """The drawn keyframe itself scored as the fit is (its closed silhouette against the
     extraction): what the drawing, the extraction and the line model leave of the IoU bar.
     A fit above it has bent away from the truth to match the extraction's errors."""
+    inside_difference: float
+    """The fit's toon render against the drawing inside the keyframe's silhouette
+    (`inside_difference`: evidence the fit does not use)."""
 
     @property
     def u_error(self) -> float:
@@ -199,6 +218,7 @@ def recover(
     """
     from fit.extract import extract_lock, target_from_mask
     from fit.init import first_guess
+    from fit.loss import decode
     from fit.solve import LineArt, fit_frame, fit_guess, hard_silhouette, make_data
 
     if start not in ("guess", "truth"):
@@ -209,11 +229,12 @@ def recover(
     settings = dataclasses.replace(settings, line=line)
 
     truth_mask = silhouette(config, renderer)
+    drawing = render(config, renderer)
     root_px = np.asarray(config.camera.matrix)[:2, 3]
     if drawn:
         inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
         seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
-        target = extract_lock(render(config, renderer), seed=tuple(seed_px), root=tuple(root_px))
+        target = extract_lock(drawing, seed=tuple(seed_px), root=tuple(root_px))
     else:
         target = target_from_mask(truth_mask, root=tuple(root_px))
     q = config.topology.children
@@ -234,6 +255,8 @@ def recover(
         b_over_a=b_over_a,
     )  # fmt: skip
     fitted_mask = hard_silhouette(topology, result.params, full)
+    fitted = Configuration(topology, *decode(result.params, full), config.camera)
+    inside = inside_difference(drawing, render(fitted, renderer), truth_mask)
     truth_data = make_data(
         target, config.camera, max(target.image_size), truth, settings.weights,
         b_over_a=true_b_over_a, line=line,
@@ -254,4 +277,5 @@ def recover(
         seconds=result.seconds,
         loss=result.loss,
         iou_of_truth=mask_iou(truth_closed, target.mask),
+        inside_difference=inside,
     )

@@ -11,6 +11,7 @@ from fit.recovery import (
     BETA_TOLERANCE_DEG,
     IOU_BAR,
     beta_error_deg,
+    inside_difference,
     random_configuration,
     ratio_error,
     recover,
@@ -31,7 +32,9 @@ NOT_YET = (
     "the first 4 px of the gap, and β and the ratios trade inside one outline: fitted to "
     "the true silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°. "
     "Removing both biases (tried) fits outlines closer (median 0.979) and u and β worse "
-    "(β median 8-11°): the split needs evidence beyond the outline"
+    "(β median 8-11°), and fits from the true keyframes end at a lower loss on 13 of 15 "
+    "split bundles yet still up to 0.09 off in u: the split needs evidence beyond the "
+    "outline (the drawing's inside tells the basins apart: Recovery.inside_difference)"
 )
 
 
@@ -106,6 +109,27 @@ def test_a_fit_from_the_truth_starts_at_the_keyframe(renderer):
     assert r.iou == pytest.approx(r.iou_of_truth, abs=1e-12) and r.iou_of_truth > 0.9
     assert r.u_error < 1e-5 and r.ratio_error < 1e-5 and r.beta_error_deg < 1e-3
     assert np.isfinite(r.loss) and r.loss > 0
+    # Its toon render is the drawing, but for the parameters' float round-off.
+    assert r.inside_difference < 1.0, r.inside_difference
+
+
+def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
+    """The bundle mirrored in depth (`β → −β`) has the same outline, which the fit's loss
+    cannot tell apart; the drawing's inner lines (the nearer child's outline across the
+    farther) and tones can (`inside_difference`). Measured: 7.4 here, 1.8–11.9 over the
+    bench's 15 split bundles; fits started at their keyframes 1.2–4.2."""
+    from fit._toon import Mesh
+    from fit.recovery import render, silhouette
+    from model import mesh_faces
+
+    rng = np.random.default_rng(2026)
+    config = [random_configuration(rng, 1 + k % 4, SIZE) for k in range(2)][1]  # q 2, β −39°
+    mirror = Mesh(config.vertices() * np.float32([1, 1, -1]), mesh_faces(config.topology)[:, ::-1])
+    drawing, region = render(config, renderer), silhouette(config, renderer)
+    assert np.array_equal(renderer.silhouette([mirror], config.camera), region)
+    assert inside_difference(drawing, drawing, region) == 0.0
+    mirrored = np.array(renderer.render([mirror], config.camera)[..., :3])
+    assert inside_difference(drawing, mirrored, region) > 5.0
 
 
 def test_the_view_symmetries_are_allowed_for():
@@ -151,3 +175,22 @@ def test_recovered_split_axis_where_observable(recoveries):
         if r.beta_observable and r.beta_error_deg > BETA_TOLERANCE_DEG
     ]
     assert not far, far
+
+
+def test_the_bench_reports_the_inside_of_split_bundles_only():
+    """`hairfit bench fit`'s recovery figures: the inside over the split bundles (an unsplit
+    one has no inner lines to tell)."""
+    from fit._bench_fit import _errors
+    from fit.recovery import Recovery
+
+    def run(children, inside):
+        return Recovery(
+            children=children, iou=0.98, iou_truth=0.98, u_truth=0.5, u_fitted=0.52,
+            ratio_error=0.01, beta_truth_deg=20.0, beta_fitted_deg=22.0, beta_error_deg=2.0,
+            beta_observable=children > 1, seconds=1.0, loss=1e-3, iou_of_truth=0.97,
+            inside_difference=inside,
+        )  # fmt: skip
+
+    figures = _errors([run(1, 20.0), run(2, 8.0), run(3, 4.0), run(4, 2.0)])
+    assert figures["inside_difference_median"] == 4.0
+    assert figures["inside_difference_max"] == 8.0
