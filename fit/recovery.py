@@ -256,7 +256,7 @@ def recover(
     )  # fmt: skip
     fitted_mask = hard_silhouette(topology, result.params, full)
     fitted = Configuration(topology, *decode(result.params, full), config.camera)
-    inside = inside_difference(drawing, render(fitted, renderer), truth_mask)
+    difference = inside_difference(drawing, render(fitted, renderer), truth_mask)
     truth_data = make_data(
         target, config.camera, max(target.image_size), truth, settings.weights,
         b_over_a=true_b_over_a, line=line,
@@ -277,5 +277,5 @@ def recover(
         seconds=result.seconds,
         loss=result.loss,
         iou_of_truth=mask_iou(truth_closed, target.mask),
-        inside_difference=inside,
+        inside_difference=difference,
     )
