@@ -15,6 +15,8 @@ from fit.recovery import (
     random_configuration,
     ratio_error,
     recover,
+    render,
+    silhouette,
 )
 from fit.solve import SolveSettings, Stage
 
@@ -119,7 +121,6 @@ def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
     farther) and tones can (`inside_difference`). Measured: 7.4 here, 1.8–11.9 over the
     bench's 15 split bundles; fits started at their keyframes 1.2–4.2."""
     from fit._toon import Mesh
-    from fit.recovery import render, silhouette
     from model import mesh_faces
 
     rng = np.random.default_rng(2026)
