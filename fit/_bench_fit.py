@@ -9,6 +9,8 @@ fitter, not the extraction). Figures:
 - `sequence_seconds_24`: 24 frames (`swing_a` three times over) as one warm-started sequence;
 - `solvers`: for BFGS and Levenberg–Marquardt on the same frames, median seconds and IoU
   (LM with fewer steps per stage: each of its steps costs a finite-difference Jacobian);
+- `multistart`: the same for the multi-start's starts batched with `vmap` and solved one
+  after another (`SolveSettings.batch`), and the ratio of their seconds;
 - `recovery`: 20 bundles drawn by OpenGL from known keyframes (`fit.recovery`), extracted
   and fitted at 256²: IoU, and the errors of `u`, the ratios and `β` (where observable);
   `iou_of_truth_*`: the drawn keyframes themselves scored as the fits are (a fit's IoU
@@ -72,22 +74,21 @@ def bench_fit() -> dict:
     ious = [_fit(entry, target, settings)[1].iou for entry, target in every]
 
     lm_stages = tuple(dataclasses.replace(s, steps=max(4, s.steps // 6)) for s in DEFAULT_STAGES)
-    solvers = {}
-    for name, solver_settings in (
-        ("bfgs", settings),
-        ("lm", SolveSettings(stages=lm_stages, solver="lm")),
-    ):
-        times, scores = [], []
-        for entry, target in frames[:2]:
-            _fit(entry, target, solver_settings)  # compile
-            s, result = _fit(entry, target, solver_settings)
-            times.append(s)
-            scores.append(result.iou)
-        solvers[name] = {
-            "seconds": statistics.median(times),
-            "iou": statistics.median(scores),
+    solvers = {
+        name: {
+            **_timed_fits(frames[:2], solver_settings),
             "steps_per_stage": [s.steps for s in solver_settings.stages],
         }
+        for name, solver_settings in (
+            ("bfgs", settings),
+            ("lm", SolveSettings(stages=lm_stages, solver="lm")),
+        )
+    }
+    multistart = {
+        batch: _timed_fits(frames[:2], dataclasses.replace(settings, batch=batch))
+        for batch in ("vmap", "loop")
+    }
+    multistart["loop_over_vmap"] = multistart["loop"]["seconds"] / multistart["vmap"]["seconds"]
 
     sequence = _targets(DATA / "sequences" / "swing_a") * 3
     targets = [t for _, t in sequence]
@@ -109,8 +110,20 @@ def bench_fit() -> dict:
         "sequence_iou_min": min(r.iou for r in reports),
         "sequence_iou_median": statistics.median(r.iou for r in reports),
         "solvers": solvers,
+        "multistart": multistart,
         "recovery": _recovery(settings),
     }
+
+
+def _timed_fits(frames, settings) -> dict:
+    """Median seconds and IoU of fits of `frames`, each timed after a compiling fit."""
+    times, scores = [], []
+    for entry, target in frames:
+        _fit(entry, target, settings)  # compile
+        s, result = _fit(entry, target, settings)
+        times.append(s)
+        scores.append(result.iou)
+    return {"seconds": statistics.median(times), "iou": statistics.median(scores)}
 
 
 def _recovery(settings: SolveSettings) -> dict:

@@ -15,9 +15,9 @@ their steps and capacity so that they share one compile. Two solvers:
 
 Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns
 its best iterate; a non-finite result falls back to the stage's start and says so.
-Multi-start: every stage but the last solves a few `(β, u)` starts at once with `vmap`, the
-first stage a warm start and its alternatives (a sequence frame's own first guess beside
-it); the one of least loss goes on.
+Multi-start: every stage but the last solves a few `(β, u)` starts at once with `vmap` (or
+one after another: `SolveSettings.batch`), the first stage a warm start and its
+alternatives (a sequence frame's own first guess beside it); the one of least loss goes on.
 
 The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
 sized generously from the starts (`CAPACITY_MARGIN` × the pairs they need, rounded up to a
@@ -172,6 +172,16 @@ class SolveSettings:
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
             early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
+        batch: how the starts of a stage are solved: `"vmap"` (default) batched in one
+            solve, `"loop"` one after another (each stopping at its own tolerance). On this
+            2-core CPU the loop is the faster: 100 steps at 256² from five starts took 10
+            times as long as from one start batched, 5 times one after another; whole
+            frames 0.56-0.65 times `vmap`'s (`hairfit bench fit`'s `multistart`; batched,
+            the rasteriser's temporaries, five × capacity × 64 pixels, outgrow the cache).
+            Not the default: the two round differently and the fits are chaotic in that,
+            and on the 20 bundles of `fit.recovery` the loop's fits had `β` within 10° on
+            8 of the 13 observable against 11 batched (`u` within 0.03 on 7 of 15 against
+            5; the outlines alike) — more samples are needed to tell chance from a cause.
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
@@ -187,10 +197,13 @@ class SolveSettings:
     line: LineArt = LineArt()
     rtol: float = 1e-5
     atol: float = 1e-6
+    batch: str = "vmap"
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
             raise ValueError(f"solver must be 'bfgs' or 'lm', got {self.solver!r}")
+        if self.batch not in ("vmap", "loop"):
+            raise ValueError(f"batch must be 'vmap' or 'loop', got {self.batch!r}")
         if not self.stages:
             raise ValueError("stages must not be empty")
 
@@ -475,7 +488,7 @@ def _stack(params: list[FitParams]) -> FitParams:
 
 @dataclasses.dataclass
 class Batch:
-    """Starts solved together (`vmap` when several): each one's loss after the last stage,
+    """Starts solved together (`solve_stage`): each one's loss after the last stage,
     steps (`solve_stage`: of that stage; `fit_frame`: over all stages so far) and flags."""
 
     params: list[FitParams]
@@ -510,16 +523,18 @@ def solve_stage(
     settings: SolveSettings,
     capacity: int | None = None,
 ) -> tuple[Batch, int]:
-    """Solve one stage from each of `starts` (batched with `vmap` when several).
+    """Solve one stage from each of `starts` (several: batched with `vmap`, or one after
+    another, as `SolveSettings.batch` says).
 
     `capacity`: the rasteriser's pairs to compile for (None: sized from the starts); it is
     raised, and the stage solved again, when the result needs more. Returns the solved
     batch (steps of this stage) and the capacity used, to reuse at the next stage of the
     same size: one compile serves every stage of a size (`σ` is dynamic).
     """
-    batched = len(starts) > 1
-    start = _stack(starts) if batched else starts[0]
-    needed = pairs_for(topology, start, data, stage.sigma)
+    many = len(starts) > 1
+    batched = many and settings.batch == "vmap"
+    stacked = _stack(starts) if many else starts[0]
+    needed = pairs_for(topology, stacked, data, stage.sigma)
     if capacity is None or needed > capacity:
         capacity = _round_up(int(CAPACITY_MARGIN * needed))
     for _ in range(4):
@@ -533,7 +548,13 @@ def solve_stage(
             settings.atol,
             batched,
         )
-        out, value, steps, ok, finite = fn(start, data, jnp.float32(stage.sigma))
+        sigma = jnp.float32(stage.sigma)
+        if batched or not many:
+            out, value, steps, ok, finite = fn(stacked, data, sigma)
+        else:  # one after another, each stopping at its own tolerance
+            out, value, steps, ok, finite = (
+                _stack(list(x)) for x in zip(*(fn(p, data, sigma) for p in starts), strict=True)
+            )
         needed = pairs_for(topology, out, data, stage.sigma)
         if needed <= capacity:
             break

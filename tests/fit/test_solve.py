@@ -191,3 +191,32 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     fine = soft_silhouette(xy, jnp.asarray(mesh_faces(guess.topology)), (4 * w, 4 * h), sharp)
     grown = cv2.resize(np.asarray(fine.image, np.float32), (w, h), interpolation=cv2.INTER_AREA)
     assert mask_iou(closed, grown > 0.5) >= 0.99, mask_iou(closed, grown > 0.5)
+
+
+def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
+    """`SolveSettings.batch`: a stage's starts one after another (on the CPU the faster) or
+    in one `vmap` (the default) are the same solve, to round-off over a few steps."""
+    from fit.loss import encode
+    from fit.solve import Stage, make_data, solve_stage, starts_of
+
+    with pytest.raises(ValueError, match="batch"):
+        SolveSettings(batch="both")
+    assert SolveSettings().batch == "vmap"
+    entry = manifest(SYNTHETIC)[1]
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    starts = starts_of(encode(guess), SolveSettings())[:3]
+    data = make_data(target, cam, 64, starts[0], SMALL.weights, b_over_a=guess.b / guess.a)
+    solved = {}
+    for batch in ("vmap", "loop"):
+        settings = dataclasses.replace(SMALL, batch=batch)
+        solved[batch], _ = solve_stage(guess.topology, starts, data, Stage(64, 0.3, 5), settings)
+    batched, in_turn = solved["vmap"], solved["loop"]
+    assert len(in_turn.params) == 3 and list(in_turn.steps) == list(batched.steps) == [5] * 3
+    np.testing.assert_allclose(in_turn.loss, batched.loss, rtol=1e-4)
+    for a, b in zip(in_turn.params, batched.params, strict=True):
+        np.testing.assert_allclose(a.control_points, b.control_points, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose([a.u_logit, a.beta], [b.u_logit, b.beta], atol=1e-4)
+    # Different starts went different ways (the test would pass on one start copied).
+    assert len({(round(float(p.beta), 3), round(float(p.u_logit), 3)) for p in in_turn.params}) == 3

@@ -402,6 +402,23 @@ def test_vmap_over_bundles_and_frames():
         np.testing.assert_allclose(
             out.image[i], render(batch[i], faces, (48, 48), settings).image, atol=1e-6
         )
+    # Gradients under vmap (a fit's batched multi-start): each bundle's, in x and σ, as if
+    # alone; with σ shared and with a σ per bundle.
+    weights = jnp.asarray(rng.normal(size=(48, 48)), jnp.float32)
+
+    def weighted(v, sigma):
+        s = SilhouetteSettings(sigma, tile=8, capacity=8192)
+        return jnp.sum(weights * soft_silhouette(v, faces, (48, 48), s).image)
+
+    one = jax.jit(jax.value_and_grad(weighted, argnums=(0, 1)))
+    sigmas = jnp.asarray([0.5, 1.0, 2.0], jnp.float32)
+    for in_axes, sigma in (((0, None), jnp.float32(1.0)), ((0, 0), sigmas)):
+        value, (g_xy, g_sigma) = jax.jit(jax.vmap(one, in_axes))(batch, sigma)
+        for i in range(3):
+            v_i, (gx_i, gs_i) = one(batch[i], sigma if sigma.shape == () else sigma[i])
+            np.testing.assert_allclose(value[i], v_i, rtol=1e-6)
+            np.testing.assert_allclose(g_xy[i], gx_i, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(g_sigma[i], gs_i, rtol=1e-5)
     # Frames of one bundle: poses interpolated, vmapped through the mesh as well.
     topology, shape, pose = make_bundle(q=2)
     poses = jax.tree.map(
