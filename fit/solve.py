@@ -537,6 +537,7 @@ def solve_stage(
     needed = pairs_for(topology, stacked, data, stage.sigma)
     if capacity is None or needed > capacity:
         capacity = _round_up(int(CAPACITY_MARGIN * needed))
+    sigma = jnp.float32(stage.sigma)
     for _ in range(4):
         fn = _solve_fn(
             topology,
@@ -548,7 +549,6 @@ def solve_stage(
             settings.atol,
             batched,
         )
-        sigma = jnp.float32(stage.sigma)
         if batched or not many:
             out, value, steps, ok, finite = fn(stacked, data, sigma)
         else:  # one after another, each stopping at its own tolerance
@@ -564,10 +564,10 @@ def solve_stage(
     value, steps, ok, finite = (np.asarray(x).reshape(n).copy() for x in (value, steps, ok, finite))
     for k in np.flatnonzero(~np.isfinite(value)):
         f = _loss_fn(topology, settings.weights, capacity)
-        value[k] = float(f(params[k], data, jnp.float32(stage.sigma)))
+        value[k] = float(f(params[k], data, sigma))
         if not np.isfinite(value[k]):  # diverged everywhere it went: back to the start
             params[k], finite[k], ok[k] = starts[k], False, False
-            value[k] = float(f(starts[k], data, jnp.float32(stage.sigma)))
+            value[k] = float(f(starts[k], data, sigma))
     return Batch(params, value, steps, ok, finite), capacity
 
 
