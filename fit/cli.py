@@ -27,8 +27,11 @@ app = typer.Typer(
 
 
 @app.callback()
-def _root() -> None:
+def _root(ctx: typer.Context) -> None:
     """hairfit: drawn key frames of a hair lock in, 3D keyframes of the branching bundle out."""
+    # The bench measures compiling from cold (`compile_seconds`); every other command keeps
+    # its compiles for the next run.
+    keep_compiles(enabled=ctx.invoked_subcommand != "bench")
 
 
 def emit_json(obj: Any) -> None:
@@ -413,6 +416,43 @@ def dispatch_inline() -> None:
         import jax
 
         jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
+COMPILE_CACHE_ENV = "HAIRFIT_COMPILE_CACHE"
+COMPILE_CACHE_BYTES = 1 << 30
+"""The most the compile cache keeps, least recently used out first (a compiled solve
+takes 0.2–0.6 MB on disk)."""
+
+
+def keep_compiles(enabled: bool = True) -> str | None:
+    """Keep compiled programs on disk between runs (JAX's persistent compilation cache).
+
+    A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 15–37 s
+    for a new topology on this 2-core CPU; with the cache a later `hairfit` run that needs
+    the same solves reads them back instead. In `platformdirs.user_cache_dir("hairfit")`
+    by default; `HAIRFIT_COMPILE_CACHE` names another directory, or `off` for none. A
+    directory JAX was already given (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
+    `enabled=False` sets none up (the bench's compiles are cold, but for that directory).
+    Acts only before JAX compiles anything, so it runs before every command. Returns the
+    directory in use, or None.
+    """
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    if not enabled:
+        return None
+    where = os.environ.get(COMPILE_CACHE_ENV, "").strip()
+    if where.lower() == "off":
+        return None
+    if not where:
+        import platformdirs
+
+        where = os.path.join(platformdirs.user_cache_dir("hairfit"), "jax")
+    jax.config.update("jax_compilation_cache_dir", where)
+    # A size limit makes JAX lock the cache's files: two runs at once can share it.
+    jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
+    return where
 
 
 def main(argv: list[str] | None = None) -> int:

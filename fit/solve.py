@@ -1,9 +1,9 @@
 """One frame with Optimistix: the first guess → a keyframe matching the drawn lock.
 
 Coarse to fine (`Stage`s): a blurry, small soft silhouette first, then sharper and larger.
-Every stage is one jitted solve per (topology, resolution, capacity, solver, steps, batch),
-reused across frames and stages (`σ` and the target are dynamic): stages of one size share
-their steps and capacity so that they share one compile. Two solvers:
+Every stage is one jitted solve per (topology, resolution, capacity, solver, batch), reused
+across frames and stages (`σ`, the steps and the target are dynamic): stages of one size
+share their capacity so that they share one compile. Two solvers:
 
 - `"bfgs"`: `optimistix.BFGS` on the scalar loss `½ Σ r²` (reverse-mode gradient: the
   rasteriser's exact VJP times the mesh's Jacobian, `fit.loss.vertices`);
@@ -425,18 +425,69 @@ def _fd_residuals(res_flat, h: float):
     return f
 
 
+class _CapState(eqx.Module):
+    inner: object
+    steps: jax.Array
+
+
+class _StepCap(optx.AbstractIterativeSolver):
+    """Stops the wrapped solver after `cap` steps, a traced value: Optimistix's `max_steps`
+    is static, and stages that differ only in their steps then share one compile."""
+
+    solver: eqx.AbstractVar[optx.AbstractIterativeSolver]
+    cap: eqx.AbstractVar[jax.Array]
+
+    @property
+    def rtol(self):
+        return self.solver.rtol
+
+    @property
+    def atol(self):
+        return self.solver.atol
+
+    @property
+    def norm(self):
+        return self.solver.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
+        return _CapState(inner, jnp.zeros((), jnp.int32))
+
+    def step(self, fn, y, args, options, state, tags):
+        y, inner, aux = self.solver.step(fn, y, args, options, state.inner, tags)
+        return y, _CapState(inner, state.steps + 1), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        done, result = self.solver.terminate(fn, y, args, options, state.inner, tags)
+        return done | (state.steps >= self.cap), result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(fn, y, aux, args, options, state.inner, tags, result)
+
+
+class _CappedMinimiser(_StepCap, optx.AbstractMinimiser):
+    solver: optx.AbstractMinimiser
+    cap: jax.Array
+
+
+class _CappedLeastSquares(_StepCap, optx.AbstractLeastSquaresSolver):
+    solver: optx.AbstractLeastSquaresSolver
+    cap: jax.Array
+
+
 @functools.cache
 def _solve_fn(
     topology: Topology,
     weights: LossWeights,
     capacity: int,
     solver: str,
-    steps: int,
     rtol: float,
     atol: float,
     batched: bool,
 ):
-    def one(params0: FitParams, data: FitData, sigma):
+    """The jitted solve of a stage, `(starts, data, σ, steps) → …`; its steps are dynamic."""
+
+    def one(params0: FitParams, data: FitData, sigma, steps):
         y0, unravel = ravel_pytree(params0)
 
         def res_flat(y):
@@ -450,18 +501,20 @@ def _solve_fn(
 
             sol = optx.minimise(
                 fn,
-                optx.BestSoFarMinimiser(optx.BFGS(rtol=rtol, atol=atol)),
+                optx.BestSoFarMinimiser(_CappedMinimiser(optx.BFGS(rtol=rtol, atol=atol), steps)),
                 y0,
-                max_steps=steps,
+                max_steps=None,
                 throw=False,
             )
         else:
             fd = _fd_residuals(res_flat, 1e-3)
             sol = optx.least_squares(
                 lambda y, _: fd(y),
-                optx.BestSoFarLeastSquares(optx.LevenbergMarquardt(rtol=rtol, atol=atol)),
+                optx.BestSoFarLeastSquares(
+                    _CappedLeastSquares(optx.LevenbergMarquardt(rtol=rtol, atol=atol), steps)
+                ),
                 y0,
-                max_steps=steps,
+                max_steps=None,
                 throw=False,
                 options={"jac": "fwd"},
             )
@@ -478,7 +531,7 @@ def _solve_fn(
         return unravel(y), value, sol.stats["num_steps"], ok & finite, finite
 
     if batched:
-        one = jax.vmap(one, in_axes=(0, None, None))
+        one = jax.vmap(one, in_axes=(0, None, None, None))
     return jax.jit(one)
 
 
@@ -537,23 +590,23 @@ def solve_stage(
     needed = pairs_for(topology, stacked, data, stage.sigma)
     if capacity is None or needed > capacity:
         capacity = _round_up(int(CAPACITY_MARGIN * needed))
-    sigma = jnp.float32(stage.sigma)
+    sigma, cap = jnp.float32(stage.sigma), jnp.int32(stage.steps)
     for _ in range(4):
         fn = _solve_fn(
             topology,
             settings.weights,
             capacity,
             settings.solver,
-            stage.steps,
             settings.rtol,
             settings.atol,
             batched,
         )
         if batched or not many:
-            out, value, steps, ok, finite = fn(stacked, data, sigma)
+            out, value, steps, ok, finite = fn(stacked, data, sigma, cap)
         else:  # one after another, each stopping at its own tolerance
             out, value, steps, ok, finite = (
-                _stack(list(x)) for x in zip(*(fn(p, data, sigma) for p in starts), strict=True)
+                _stack(list(x))
+                for x in zip(*(fn(p, data, sigma, cap) for p in starts), strict=True)
             )
         needed = pairs_for(topology, out, data, stage.sigma)
         if needed <= capacity:

@@ -1,7 +1,27 @@
 """Shared fixtures; helper functions live in `tests/helpers.py`."""
 
+import os
+
 import jax
 import pytest
+
+from fit.cli import COMPILE_CACHE_BYTES
+
+
+def pytest_configure(config):
+    """Keep the tests' compiled programs in pytest's cache folder (JAX's persistent
+    compilation cache, as `hairfit` keeps its own: `fit.cli.keep_compiles`), where both
+    workers, the notebooks' kernels and the next run find them; a fresh checkout starts
+    with none. Through the environment, which the workers and kernels inherit; a cache
+    directory already set there is used as it is."""
+    if getattr(config, "cache", None) is None:  # pytest's cache plugin turned off
+        return
+    where = os.environ.setdefault(
+        "JAX_COMPILATION_CACHE_DIR", str(config.cache.mkdir("jax-compiles"))
+    )
+    size = os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILE_CACHE_BYTES))
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_compilation_cache_max_size", int(size))
 
 
 @pytest.fixture

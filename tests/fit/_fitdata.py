@@ -12,7 +12,7 @@ SYNTHETIC = REPO / "data" / "synthetic"
 SEQUENCES = REPO / "data" / "sequences"
 SMALL = SolveSettings(stages=(Stage(128, 0.3, 80), Stage(128, 0.02, 80)), starts=())
 """The tests' fit: two stages at 128², one start (the shipped default polishes at 256²).
-Same steps and size: one compile per topology serves both stages and every test."""
+One size: one compile per topology serves both stages and every test (steps are dynamic)."""
 
 
 def manifest(folder):

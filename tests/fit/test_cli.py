@@ -51,3 +51,44 @@ def test_the_command_runs_jax_inline_unless_told_otherwise(env, asynchronous):
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == asynchronous
+
+
+KEEPS_COMPILES = """
+import sys, jax, jax.numpy as jnp
+from fit.cli import keep_compiles
+hits = []
+jax.monitoring.register_event_listener(
+    lambda name, **_: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None
+)
+where = keep_compiles(enabled=sys.argv[1] == "on")
+jax.jit(lambda x: jnp.sin(x) * 2.0)(jnp.arange(3.0)).block_until_ready()
+print(where, len(hits))
+"""
+
+
+def _keeps_compiles(env: dict, enabled: str = "on") -> tuple[str, int]:
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    environ |= {"JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"} | env  # cache even this
+    done = subprocess.run(
+        [sys.executable, "-c", KEEPS_COMPILES, enabled], env=environ, capture_output=True,
+        text=True,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    where, hits = done.stdout.split()
+    return where, int(hits)
+
+
+def test_the_command_keeps_its_compiles_for_the_next_run(tmp_path):
+    cache = tmp_path / "compiles"
+    env = {"HAIRFIT_COMPILE_CACHE": str(cache)}
+    assert _keeps_compiles(env) == (str(cache), 0)  # compiled, and kept
+    assert any(cache.iterdir())
+    where, hits = _keeps_compiles(env)
+    assert where == str(cache) and hits >= 1  # read back, not compiled again
+    assert _keeps_compiles({"HAIRFIT_COMPILE_CACHE": "off"}) == ("None", 0)
+    assert _keeps_compiles(env, enabled="off") == ("None", 0)  # `hairfit bench`: cold
+    # A directory given to JAX itself stands, for the bench too.
+    mine = {"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "mine")} | env
+    assert _keeps_compiles(mine, enabled="off") == (str(tmp_path / "mine"), 0)
+    where, hits = _keeps_compiles(mine)
+    assert where == str(tmp_path / "mine") and hits >= 1

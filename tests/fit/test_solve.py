@@ -220,3 +220,27 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
         np.testing.assert_allclose([a.u_logit, a.beta], [b.u_logit, b.beta], atol=1e-4)
     # Different starts went different ways (the test would pass on one start copied).
     assert len({(round(float(p.beta), 3), round(float(p.u_logit), 3)) for p in in_turn.params}) == 3
+
+
+def test_stages_that_differ_in_steps_only_share_one_compile():
+    """A stage's steps are dynamic (`fit.solve._StepCap`): the solve stops after exactly
+    that many (it does not converge in so few), and one compile serves every count."""
+    from fit.loss import encode
+    from fit.solve import Stage, _solve_fn, make_data, solve_stage
+
+    entry = manifest(SYNTHETIC)[0]
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    start = encode(guess)
+    data = make_data(target, cam, 64, start, SMALL.weights, b_over_a=guess.b / guess.a)
+    solved, capacity = solve_stage(guess.topology, [start], data, Stage(64, 0.3, 3), SMALL)
+    fn = _solve_fn(guess.topology, SMALL.weights, capacity, "bfgs", SMALL.rtol, SMALL.atol, False)
+    compiled, losses = fn._cache_size(), []
+    for steps in (0, 3, 20):
+        more, _ = solve_stage(guess.topology, [start], data, Stage(64, 0.3, steps), SMALL, capacity)
+        assert list(more.steps) == [steps] and bool(more.ok[0])
+        losses.append(float(more.loss[0]))
+    assert fn._cache_size() == compiled
+    assert losses[1] == float(solved.loss[0])  # the same three steps
+    assert losses[2] < losses[0], losses  # (the first steps here are line-search trials)
