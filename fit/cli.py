@@ -421,7 +421,7 @@ def dispatch_inline() -> None:
 COMPILE_CACHE_ENV = "HAIRFIT_COMPILE_CACHE"
 COMPILE_CACHE_BYTES = 1 << 30
 """The most the compile cache keeps, least recently used out first (a compiled solve
-takes 0.2–0.6 MB on disk)."""
+takes 0.2–0.6 MB on disk, all of a frame's compiles ~2 MB)."""
 
 
 def keep_compiles(enabled: bool = True) -> str | None:
@@ -429,7 +429,8 @@ def keep_compiles(enabled: bool = True) -> str | None:
 
     A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 15–37 s
     for a new topology on this 2-core CPU; with the cache a later `hairfit` run that needs
-    the same solves reads them back instead. In `platformdirs.user_cache_dir("hairfit")`
+    the same solves reads them back instead (`hairfit fit` of one synthetic frame: 13.5 s
+    the second time, 29.7 s without the cache; tracing the solves is not cached). In `platformdirs.user_cache_dir("hairfit")`
     by default; `HAIRFIT_COMPILE_CACHE` names another directory, or `off` for none. A
     directory JAX was already given (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
     `enabled=False` sets none up (the bench's compiles are cold, but for that directory).
@@ -452,6 +453,9 @@ def keep_compiles(enabled: bool = True) -> str | None:
     jax.config.update("jax_compilation_cache_dir", where)
     # A size limit makes JAX lock the cache's files: two runs at once can share it.
     jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
+    # Every compile, not only those over JAX's default second: a fit's ~300 small ones
+    # (meshes, pair counts, the reported IoU's silhouette) add up to as much as its solves.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return where
 
 

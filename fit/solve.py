@@ -15,8 +15,8 @@ share their capacity so that they share one compile. Two solvers:
 
 Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns
 its best iterate; a non-finite result falls back to the stage's start and says so.
-Multi-start: every stage but the last solves a few `(β, u)` starts at once with `vmap` (or
-one after another: `SolveSettings.batch`), the first stage a warm start and its
+Multi-start: every stage but the last solves a few `(β, u)` starts, one after another on
+the CPU or at once with `vmap` (`SolveSettings.batch`), the first stage a warm start and its
 alternatives (a sequence frame's own first guess beside it); the one of least loss goes on.
 
 The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
@@ -149,7 +149,9 @@ the 20 bundles of `fit.recovery` (four starts), choosing after 150 steps at 256�
 gave IoU median 0.972 → 0.975 (≥ 0.97 on 16 of 20, from 13), `|Δu|` median 0.052 →
 0.031, `β` on the observable median 17.8° → 13.7°. After 100 steps (five starts, the
 same 20): IoU min 0.954, median 0.977, `|Δu|` max 0.11, `β` median 3.1°, at 4.7 s a cold
-drawn frame (`hairfit bench fit`; 5.7 s after 150 steps)."""
+drawn frame (`hairfit bench fit`; 5.7 s after 150 steps). Each of these is one draw: the
+fits are chaotic in the float round-off, and the starts moved by 1e-4 rad put `β`'s median
+error anywhere from 3° to 11° (`SolveSettings.batch`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,16 +174,18 @@ class SolveSettings:
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
             early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
-        batch: how the starts of a stage are solved: `"vmap"` (default) batched in one
-            solve, `"loop"` one after another (each stopping at its own tolerance). On this
-            2-core CPU the loop is the faster: 100 steps at 256² from five starts took 10
-            times as long as from one start batched, 5 times one after another; whole
-            frames 0.56-0.65 times `vmap`'s (`hairfit bench fit`'s `multistart`; batched,
-            the rasteriser's temporaries, five × capacity × 64 pixels, outgrow the cache).
-            Not the default: the two round differently and the fits are chaotic in that,
-            and on the 20 bundles of `fit.recovery` the loop's fits had `β` within 10° on
-            8 of the 13 observable against 11 batched (`u` within 0.03 on 7 of 15 against
-            5; the outlines alike) — more samples are needed to tell chance from a cause.
+        batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
+            `"loop"` one after another (each stopping at its own tolerance), `"auto"`
+            (default) the loop on the CPU and `vmap` on an accelerator (where a batch
+            costs little more than one; not measured here: no GPU was lent). On this
+            2-core CPU 100 steps at 256² from five starts took 10 times as long as from
+            one start batched, 5 times one after another; whole frames 0.56-0.65 times
+            `vmap`'s (`hairfit bench fit`'s `multistart`; batched, the rasteriser's
+            temporaries, five × capacity × 64 pixels, outgrow the cache). The two are the
+            same solve but round differently, and the fits are chaotic in that: on the 15
+            split bundles of `fit.recovery`, with the starts' `β` as here and moved by
+            ±1e-4 rad, `β` came within 10° on 11, 7 and 6 of the 13 observable batched
+            and 8, 6 and 8 one after another (`u` within 0.03 on 5, 6, 6 and 7, 2, 4).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
@@ -197,13 +201,20 @@ class SolveSettings:
     line: LineArt = LineArt()
     rtol: float = 1e-5
     atol: float = 1e-6
-    batch: str = "vmap"
+    batch: str = "auto"
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
             raise ValueError(f"solver must be 'bfgs' or 'lm', got {self.solver!r}")
-        if self.batch not in ("vmap", "loop"):
-            raise ValueError(f"batch must be 'vmap' or 'loop', got {self.batch!r}")
+        if self.batch not in ("auto", "vmap", "loop"):
+            raise ValueError(f"batch must be 'auto', 'vmap' or 'loop', got {self.batch!r}")
+
+    @property
+    def batched(self) -> bool:
+        """Whether a stage's starts are solved in one `vmap` (`batch`)."""
+        if self.batch == "auto":
+            return jax.default_backend() != "cpu"
+        return self.batch == "vmap"
         if not self.stages:
             raise ValueError("stages must not be empty")
 
@@ -585,7 +596,7 @@ def solve_stage(
     same size: one compile serves every stage of a size (`σ` is dynamic).
     """
     many = len(starts) > 1
-    batched = many and settings.batch == "vmap"
+    batched = many and settings.batched
     stacked = _stack(starts) if many else starts[0]
     needed = pairs_for(topology, stacked, data, stage.sigma)
     if capacity is None or needed > capacity:

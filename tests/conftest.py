@@ -20,8 +20,10 @@ def pytest_configure(config):
         "JAX_COMPILATION_CACHE_DIR", str(config.cache.mkdir("jax-compiles"))
     )
     size = os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILE_CACHE_BYTES))
+    least = os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_compilation_cache_max_size", int(size))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(least))
 
 
 @pytest.fixture

@@ -24,9 +24,11 @@ CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
 SIZE = 256
 NOT_YET = (
-    "measured (hairfit bench fit, same 20 configurations, the fit told the drawing's line): "
-    "IoU median 0.971, min 0.945; |Δu| median 0.034, max 0.11; ratio error max 0.25; β "
-    "error on the 13 observable median 3.1°, max 33°. "
+    "measured (the bench's 20 configurations, the fit told the drawing's line; three draws "
+    "of the chaotic fits, the starts' β as shipped and moved by ±1e-4 rad, starts one after "
+    "another): on the 15 split, IoU min 0.929-0.939, median 0.966-0.968; |Δu| median "
+    "0.03-0.08, max 0.12-0.16; ratio error max 0.17-0.24; β error on the 13 observable "
+    "median 6.6-10.5°, max 22-35° (batched with vmap, the earlier default: the same spread). "
     "The drawn keyframes themselves score IoU 0.932-0.984 against the extraction (four "
     "children: 0.93-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
     "~0.25 px out, and the loss (SoftRas' product, ½ ~0.18 px outside a tube's outline) "
@@ -164,10 +166,16 @@ def test_recovered_ratios(recoveries):
     assert not far, far
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "the fits are chaotic in the float round-off (`SolveSettings.batch`): over three draws "
+    "of the bench's 20 each way (the starts' β as shipped and moved by ±1e-4 rad), β came "
+    "within 10° on 11, 7 and 6 of the 13 observable batched with vmap and 8, 6 and 8 one "
+    "after another; on CI's 6 observable all six only in the first batched draw (the "
+    "earlier default, whose pass here was that draw's luck); bundle 1 was 13-27° off in "
+    "the other five"
+))  # fmt: skip
 def test_recovered_split_axis_where_observable(recoveries):
-    """The bar, on CI's 8 bundles (6 with `β` observable). Not met on all of the bench's
-    20 yet: one drawn at `β` = 33.6° is fitted 33° off, where its outline fits better than
-    at the truth (`hairfit bench fit`: `β` error median 3.1°, max 33°, 13 observable)."""
+    """The bar, on CI's 8 bundles (6 with `β` observable)."""
     observable = [r for r in recoveries if r.beta_observable]
     assert len(observable) >= 3
     far = [

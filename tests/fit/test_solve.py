@@ -194,14 +194,20 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
 
 
 def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
-    """`SolveSettings.batch`: a stage's starts one after another (on the CPU the faster) or
-    in one `vmap` (the default) are the same solve, to round-off over a few steps."""
+    """`SolveSettings.batch`: a stage's starts one after another (on the CPU the faster,
+    and there the default) or in one `vmap` are the same solve, to round-off over a few
+    steps."""
+    import jax
+
     from fit.loss import encode
     from fit.solve import Stage, make_data, solve_stage, starts_of
 
     with pytest.raises(ValueError, match="batch"):
         SolveSettings(batch="both")
-    assert SolveSettings().batch == "vmap"
+    # The default: one after another on the CPU, batched on an accelerator.
+    assert SolveSettings().batch == "auto"
+    assert SolveSettings().batched == (jax.default_backend() != "cpu")
+    assert SolveSettings(batch="vmap").batched and not SolveSettings(batch="loop").batched
     entry = manifest(SYNTHETIC)[1]
     target = truth_target(SYNTHETIC, entry)
     cam = frame_camera(target.image_size, target.root)
