@@ -427,12 +427,13 @@ takes 0.2–0.6 MB on disk, all of a frame's compiles ~2 MB)."""
 def keep_compiles(enabled: bool = True) -> str | None:
     """Keep compiled programs on disk between runs (JAX's persistent compilation cache).
 
-    A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 15–37 s
+    A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 13–37 s
     for a new topology on this 2-core CPU; with the cache a later `hairfit` run that needs
     the same solves reads them back instead (`hairfit fit` of one synthetic frame: 13.5 s
-    the second time, 29.7 s without the cache; tracing the solves is not cached). In `platformdirs.user_cache_dir("hairfit")`
-    by default; `HAIRFIT_COMPILE_CACHE` names another directory, or `off` for none. A
-    directory JAX was already given (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
+    the second time, 29.7 s without the cache; tracing the solves is not cached). In
+    `platformdirs.user_cache_dir("hairfit")` by default; `HAIRFIT_COMPILE_CACHE` names
+    another directory, or `off` for none. A directory JAX was already given
+    (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
     `enabled=False` sets none up (the bench's compiles are cold, but for that directory).
     Acts only before JAX compiles anything, so it runs before every command. Returns the
     directory in use, or None.

@@ -137,8 +137,8 @@ class Stage:
 DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 100), Stage(256, 0.02, 700))
 """A short 128² stage, then most of the steps at 256² with `σ` near the reported IoU's; the
 starts are compared after the first 100 steps at 256² (`fit_frame`: every stage but the
-last solves every start). On the synthetic frames a child is 3–8 px wide at 256², and the fit is
-bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at σ = 0.08:
+last solves every start). On the synthetic frames a child is 3–8 px wide at 256², and the
+fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at σ = 0.08:
 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
 so `σ` stays under a pixel from the start. Up to 800 steps at 256² (most fits stop at
@@ -208,6 +208,8 @@ class SolveSettings:
             raise ValueError(f"solver must be 'bfgs' or 'lm', got {self.solver!r}")
         if self.batch not in ("auto", "vmap", "loop"):
             raise ValueError(f"batch must be 'auto', 'vmap' or 'loop', got {self.batch!r}")
+        if not self.stages:
+            raise ValueError("stages must not be empty")
 
     @property
     def batched(self) -> bool:
@@ -215,8 +217,6 @@ class SolveSettings:
         if self.batch == "auto":
             return jax.default_backend() != "cpu"
         return self.batch == "vmap"
-        if not self.stages:
-            raise ValueError("stages must not be empty")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -593,7 +593,7 @@ def solve_stage(
     `capacity`: the rasteriser's pairs to compile for (None: sized from the starts); it is
     raised, and the stage solved again, when the result needs more. Returns the solved
     batch (steps of this stage) and the capacity used, to reuse at the next stage of the
-    same size: one compile serves every stage of a size (`σ` is dynamic).
+    same size: one compile serves every stage of a size (`σ` and the steps are dynamic).
     """
     many = len(starts) > 1
     batched = many and settings.batched

@@ -204,6 +204,8 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
 
     with pytest.raises(ValueError, match="batch"):
         SolveSettings(batch="both")
+    with pytest.raises(ValueError, match="stages"):
+        SolveSettings(stages=())
     # The default: one after another on the CPU, batched on an accelerator.
     assert SolveSettings().batch == "auto"
     assert SolveSettings().batched == (jax.default_backend() != "cpu")
