@@ -429,8 +429,8 @@ def keep_compiles(enabled: bool = True) -> str | None:
 
     A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 13–37 s
     for a new topology on this 2-core CPU; with the cache a later `hairfit` run that needs
-    the same solves reads them back instead (`hairfit fit` of one synthetic frame: 13.5 s
-    the second time, 29.7 s without the cache; tracing the solves is not cached). In
+    the same solves reads them back instead (`hairfit fit` of one synthetic frame: 13.6 s
+    the second time, 23-25 s without the cache; tracing the solves is not cached). In
     `platformdirs.user_cache_dir("hairfit")` by default; `HAIRFIT_COMPILE_CACHE` names
     another directory, or `off` for none. A directory JAX was already given
     (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
@@ -454,8 +454,10 @@ def keep_compiles(enabled: bool = True) -> str | None:
     jax.config.update("jax_compilation_cache_dir", where)
     # A size limit makes JAX lock the cache's files: two runs at once can share it.
     jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
-    # Every compile, not only those over JAX's default second: a fit's ~300 small ones
-    # (meshes, pair counts, the reported IoU's silhouette) add up to as much as its solves.
+    # Every compile, not only those over JAX's default second: a fit's ~150 small ones
+    # (meshes, pair counts, the reported IoU's silhouette) add up. `hairfit fit` of one
+    # frame, the second time: 13.6 s, 15.1 s keeping those over 0.2 s, 19.8 s over 1 s;
+    # 23-25 s without the cache, 26 s from cold keeping all (writing them costs).
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return where
 

@@ -13,17 +13,18 @@ def pytest_configure(config):
     compilation cache, as `hairfit` keeps its own: `fit.cli.keep_compiles`), where both
     workers, the notebooks' kernels and the next run find them; a fresh checkout starts
     with none. Through the environment, which the workers and kernels inherit; a cache
-    directory already set there is used as it is."""
+    directory already set there is used as it is. Only compiles over JAX's default second
+    are kept (not every one, as `hairfit` keeps them): writing each of the model tests'
+    many small compiles made `tests/model/test_raster.py` 281 s from cold against 201 s
+    without the cache (220 s with the default)."""
     if getattr(config, "cache", None) is None:  # pytest's cache plugin turned off
         return
     where = os.environ.setdefault(
         "JAX_COMPILATION_CACHE_DIR", str(config.cache.mkdir("jax-compiles"))
     )
     size = os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILE_CACHE_BYTES))
-    least = os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_compilation_cache_max_size", int(size))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(least))
 
 
 @pytest.fixture
