@@ -138,8 +138,8 @@ DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 100), Stage(256, 0.02, 7
 """A short 128² stage, then most of the steps at 256² with `σ` near the reported IoU's; the
 starts are compared after the first 100 steps at 256² (`fit_frame`: every stage but the
 last solves every start). On the synthetic frames a child is 3–8 px wide at 256², and the
-fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at σ = 0.08:
-0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
+fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at
+σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
 so `σ` stays under a pixel from the start. Up to 800 steps at 256² (most fits stop at
 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
