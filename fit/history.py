@@ -32,8 +32,9 @@ def loss_history(
     params = encode(guess)
     stage = settings.stages[0]
     data = make_data(
-        target, camera, stage.size, params, settings.weights, b_over_a=guess.b / guess.a
-    )
+        target, camera, stage.size, params, settings.weights, b_over_a=guess.b / guess.a,
+        line=settings.line, sigma=stage.sigma if settings.soft_edge else None,
+    )  # fmt: skip
     capacity = 2 ** math.ceil(
         math.log2(max(1.6 * pairs_for(guess.topology, params, data, stage.sigma), 64))
     )

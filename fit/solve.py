@@ -125,6 +125,19 @@ class LineArt:
         return self.width if self.outside else 0.0
 
 
+SOFT_EDGE_LAYERS = 4
+"""How many of the mesh's triangles meet a tube's outline at the same distance (its front
+and back faces, the neighbours along it), for `soft_edge_px`."""
+
+
+def soft_edge_px(sigma: float, layers: int = SOFT_EDGE_LAYERS) -> float:
+    """How far outside a tube's outline SoftRas' product (`model.SilhouetteSettings.union`)
+    passes ½ at blur `sigma` (px²): where each of `layers` triangles has `D = 1 − 2^{−1/n}`.
+    0.18 px at σ = 0.02, 0.71 px at σ = 0.3."""
+    d = 1.0 - 2.0 ** (-1.0 / layers)
+    return math.sqrt(sigma * math.log((1.0 - d) / d))
+
+
 @dataclasses.dataclass(frozen=True)
 class Stage:
     """One coarse-to-fine stage: the longer image side in pixels, `σ` in px², max steps."""
@@ -141,7 +154,8 @@ last solves every start). On the synthetic frames a child is 3–8 px wide at 25
 fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at
 σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
-so `σ` stays under a pixel from the start. Up to 800 steps at 256² (most fits stop at
+so `σ` stays under a pixel from the start (or each stage's target is grown by as much:
+`SolveSettings.soft_edge`). Up to 800 steps at 256² (most fits stop at
 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
 (250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
@@ -174,6 +188,18 @@ class SolveSettings:
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
             early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
+        soft_edge: grow each stage's target by where the soft silhouette passes ½
+            (`soft_edge_px`), so that the loss's minimum is the mesh's own outline at
+            every `σ`. Off by default: not yet better overall. Fitted to OpenGL's
+            silhouette of known keyframes from the keyframes themselves (five bundles of
+            `fit.recovery`), without it the fits went thin and away (a four-child bundle:
+            IoU 0.99 → 0.83 in the 128² stage, `|Δu|` up to 0.19), with it `|Δu|` ≤ 0.017
+            and `β` ≤ 1.8°. On the 15 split drawn bundles (two draws) the IoU against the
+            extraction reached 0.97 on 11 and 13, from 6, and `β` came within 10° on 9
+            and 8 of 13, from 8; but `extract_lock` puts a toon drawing's boundary ~0.25
+            px outside the line's middle, and the fits then came out fat (the bare fit
+            against the true silhouette median 0.960, from 0.975); growing the mesh by
+            that 0.25 px too made one bundle's fit 0.87 against its true silhouette.
         batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
             `"loop"` one after another (each stopping at its own tolerance), `"auto"`
             (default) the loop on the CPU and `vmap` on an accelerator (where a batch
@@ -202,6 +228,7 @@ class SolveSettings:
     rtol: float = 1e-5
     atol: float = 1e-6
     batch: str = "auto"
+    soft_edge: bool = False
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
@@ -315,22 +342,28 @@ def make_data(
     b_over_a: float = 0.5,
     window: bool = False,
     line: LineArt = LineArt(),
+    sigma: float | None = None,
 ) -> FitData:
     """The `FitData` of `target` at a stage of side `size`.
 
     `window`: the `lock_window` square resized to `size × size` (the stages); else the
     whole frame with its longer side `size` (the reported IoU, at the frame's size).
     `line`: the target grown by `line.shut` and the mesh to be grown by `line.grow`.
+    `sigma`: the stage's blur; the target grown by `soft_edge_px(sigma)` more (None: not).
     """
     h, w = target.image_size
+    frame_px = max(h, w) / size  # the frame's pixels per stage pixel
+    if window:
+        x0, y0, side = lock_window(target)
+        frame_px = side / size
+    grow = line.shut + (0.0 if sigma is None else soft_edge_px(sigma) * frame_px)
     mask, dist = target.mask, target.distance.astype(np.float32)
-    if line.shut > 0:
-        dist = dist - np.float32(line.shut)  # the signed distance to the grown boundary
+    if grow > 0:
+        dist = dist - np.float32(grow)  # the signed distance to the grown boundary
         mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
     mask = mask.astype(np.float32)
     matrix = np.asarray(camera.matrix, np.float64).copy()
     if window:
-        x0, y0, side = lock_window(target)
         mask = _crop(mask, x0, y0, side, "constant")
         dist = _crop(dist, x0, y0, side, "edge")
         matrix[0, 3] -= x0  # orthographic: pixel = M[:2] · (X, 1), so a shift of origin
@@ -752,6 +785,7 @@ def fit_frame(
             b_over_a=b_over_a,
             window=crop,
             line=settings.line,
+            sigma=stage.sigma if settings.soft_edge else None,
         )
         solved, capacity[stage.size] = solve_stage(
             topology, batch.params, data, stage, settings, capacity.get(stage.size)

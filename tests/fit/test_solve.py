@@ -252,3 +252,35 @@ def test_stages_that_differ_in_steps_only_share_one_compile():
     assert fn._cache_size() == compiled
     assert losses[1] == float(solved.loss[0])  # the same three steps
     assert losses[2] < losses[0], losses  # (the first steps here are line-search trials)
+
+
+def test_a_stage_grows_the_target_by_where_the_soft_union_passes_half():
+    """SoftRas' product passes ½ outside a tube's outline (`fit.solve.soft_edge_px`), the
+    more the blurrier, and a fit of the bare target went thin: at the 128² stage's σ = 0.3
+    a four-child bundle started at its own keyframe went from IoU 0.99 to 0.83 there. So
+    each stage's target is grown by as much (`make_data(sigma=…)`): on the bundles of
+    `fit.recovery` the grow that minimises the silhouette residual of the true keyframe was
+    0.6–0.8 px at σ = 0.3 and 0.1–0.2 px at σ = 0.02 (this gives 0.71 and 0.18)."""
+    from fit.extract import target_from_mask
+    from fit.loss import encode, render
+    from fit.solve import hard_silhouette, make_data, pairs_for, soft_edge_px
+
+    assert soft_edge_px(0.02) == pytest.approx(0.1825, abs=1e-3)
+    assert soft_edge_px(0.3) == pytest.approx(0.7067, abs=1e-3)
+    entry = manifest(SYNTHETIC)[1]
+    drawn = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(drawn.image_size, drawn.root)
+    guess = first_guess(drawn, cam, children=entry["k"])
+    params = encode(guess)
+    h, w = drawn.image_size
+    full = make_data(drawn, cam, max(h, w), params, SMALL.weights)
+    own = hard_silhouette(guess.topology, params, full)  # the pixels OpenGL would fill
+    target = target_from_mask(own, root=tuple(drawn.root))
+    size, sigma = max(h, w) // 2, 0.3
+    misfit = {}
+    for grown in (False, True):
+        data = make_data(target, cam, size, params, SMALL.weights, sigma=sigma if grown else None)
+        capacity = 2 * pairs_for(guess.topology, params, data, sigma)
+        soft = np.asarray(render(guess.topology, params, data, sigma, capacity)[0])
+        misfit[grown] = float(((soft - np.asarray(data.mask)) ** 2).sum())
+    assert misfit[True] < 0.5 * misfit[False], misfit
