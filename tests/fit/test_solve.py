@@ -257,8 +257,9 @@ def test_stages_that_differ_in_steps_only_share_one_compile():
 def test_a_stage_grows_the_target_by_where_the_soft_union_passes_half():
     """SoftRas' product passes ½ outside a tube's outline (`fit.solve.soft_edge_px`), the
     more the blurrier, and a fit of the bare target went thin: at the 128² stage's σ = 0.3
-    a four-child bundle started at its own keyframe went from IoU 0.99 to 0.83 there. So
-    each stage's target is grown by as much (`make_data(sigma=…)`): on the bundles of
+    a four-child bundle started at its own keyframe went from IoU 0.99 to 0.83 there. With
+    `SolveSettings.soft_edge` (off by default) each stage's target is grown by as much
+    (`make_data(sigma=…)`): on the bundles of
     `fit.recovery` the grow that minimises the silhouette residual of the true keyframe was
     0.6–0.8 px at σ = 0.3 and 0.1–0.2 px at σ = 0.02 (this gives 0.71 and 0.18)."""
     from fit.extract import target_from_mask
