@@ -21,7 +21,7 @@ from fit.extract import Target
 from fit.formats import Camera
 from fit.init import first_guess
 from fit.loss import encode, residuals
-from fit.solve import SolveSettings, make_data, pairs_for
+from fit.solve import SolveSettings, make_data, pairs_for, stage_edge_px
 
 
 def loss_history(
@@ -33,7 +33,7 @@ def loss_history(
     stage = settings.stages[0]
     data = make_data(
         target, camera, stage.size, params, settings.weights, b_over_a=guess.b / guess.a,
-        line=settings.line, sigma=stage.sigma if settings.soft_edge else None,
+        line=settings.line, edge=stage_edge_px(stage, settings),
     )  # fmt: skip
     capacity = 2 ** math.ceil(
         math.log2(max(1.6 * pairs_for(guess.topology, params, data, stage.sigma), 64))

@@ -154,8 +154,8 @@ last solves every start). On the synthetic frames a child is 3–8 px wide at 25
 fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at
 σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
-so `σ` stays under a pixel from the start (or each stage's target is grown by as much:
-`SolveSettings.soft_edge`). Up to 800 steps at 256² (most fits stop at
+so `σ` stays under a pixel from the start, and each stage's target is grown by how much
+farther out than the last stage's its soft edge lies (`SolveSettings.soft_edge`). Up to 800 steps at 256² (most fits stop at
 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
 (250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
@@ -166,6 +166,15 @@ same 20): IoU min 0.954, median 0.977, `|Δu|` max 0.11, `β` median 3.1°, at 4
 drawn frame (`hairfit bench fit`; 5.7 s after 150 steps). Each of these is one draw: the
 fits are chaotic in the float round-off, and the starts moved by 1e-4 rad put `β`'s median
 error anywhere from 3° to 11° (`SolveSettings.batch`)."""
+
+
+def stage_edge_px(stage: Stage, settings: SolveSettings) -> float:
+    """How much farther out (stage px) `stage`'s soft silhouette passes ½ than the last
+    stage's: the growth of its target with `settings.soft_edge` (else 0), so that every
+    stage's loss has its minimum where the last stage's has."""
+    if not settings.soft_edge:
+        return 0.0
+    return soft_edge_px(stage.sigma) - soft_edge_px(settings.stages[-1].sigma)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,18 +197,22 @@ class SolveSettings:
         rtol, atol: the solvers' Cauchy termination tolerances. Tight: at σ near a pixel
             the loss has plateaus where a looser test (1e-4, 1e-5) stopped one drawn frame
             early at IoU 0.927 (0.957 run to the end; the other 23 ran every step anyway).
-        soft_edge: grow each stage's target by where the soft silhouette passes ½
-            (`soft_edge_px`), so that the loss's minimum is the mesh's own outline at
-            every `σ`. Off by default: not yet better overall. Fitted to OpenGL's
-            silhouette of known keyframes from the keyframes themselves (five bundles of
-            `fit.recovery`), without it the fits went thin and away (a four-child bundle:
-            IoU 0.99 → 0.83 in the 128² stage, `|Δu|` up to 0.19), with it `|Δu|` ≤ 0.017
-            and `β` ≤ 1.8°. On the 15 split drawn bundles (two draws) the IoU against the
-            extraction reached 0.97 on 11 and 13, from 6, and `β` came within 10° on 9
-            and 8 of 13, from 8; but `extract_lock` puts a toon drawing's boundary ~0.25
-            px outside the line's middle, and the fits then came out fat (the bare fit
-            against the true silhouette median 0.960, from 0.975); growing the mesh by
-            that 0.25 px too made one bundle's fit 0.87 against its true silhouette.
+        soft_edge: grow each stage's target by how much farther out than the last
+            stage's its soft silhouette passes ½ (`stage_edge_px`), so that a blurry
+            stage's loss has its minimum where the last stage's has. Without it the 128²
+            stage (σ = 0.3: ½ at 0.71 px out, against 0.18 px at σ = 0.02) thinned the
+            fits and led them away: fitted to OpenGL's silhouette from the true keyframes
+            of five bundles of `fit.recovery`, a four-child bundle went from IoU 0.99 to
+            0.83 in that stage and ended `|Δu|` 0.19 off. On the 15 split drawn bundles,
+            three draws each (the starts' `β` moved by 0, ±1e-4 rad), with it against
+            without: `u` within 0.03 on 8, 6, 7 against 7, 2, 4 (median 0.029–0.034
+            against 0.030–0.080; the worst of the six, 0.23, is with it); the ratios
+            within 0.05 on 6, 7, 6 against 5, 6, 5; `β` within 10° on 8, 8, 8 of 13
+            against 8, 6, 8. Growing the last stage's target too (by its whole 0.18 px)
+            made the outlines closer and the bundles fat (against their true silhouettes
+            median 0.960, from 0.975): the extraction puts a drawing's boundary ~0.25 px
+            out, which the last stage's 0.18 px happens to offset (the growth that fits a
+            drawn keyframe best there: −0.1 to 0.1 px).
         batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
             `"loop"` one after another (each stopping at its own tolerance), `"auto"`
             (default) the loop on the CPU and `vmap` on an accelerator (where a batch
@@ -228,7 +241,7 @@ class SolveSettings:
     rtol: float = 1e-5
     atol: float = 1e-6
     batch: str = "auto"
-    soft_edge: bool = False
+    soft_edge: bool = True
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
@@ -342,23 +355,23 @@ def make_data(
     b_over_a: float = 0.5,
     window: bool = False,
     line: LineArt = LineArt(),
-    sigma: float | None = None,
+    edge: float = 0.0,
 ) -> FitData:
     """The `FitData` of `target` at a stage of side `size`.
 
     `window`: the `lock_window` square resized to `size × size` (the stages); else the
     whole frame with its longer side `size` (the reported IoU, at the frame's size).
     `line`: the target grown by `line.shut` and the mesh to be grown by `line.grow`.
-    `sigma`: the stage's blur; the target grown by `soft_edge_px(sigma)` more (None: not).
+    `edge`: stage pixels by which the target is grown more (`SolveSettings.soft_edge`).
     """
     h, w = target.image_size
     frame_px = max(h, w) / size  # the frame's pixels per stage pixel
     if window:
         x0, y0, side = lock_window(target)
         frame_px = side / size
-    grow = line.shut + (0.0 if sigma is None else soft_edge_px(sigma) * frame_px)
+    grow = line.shut + edge * frame_px
     mask, dist = target.mask, target.distance.astype(np.float32)
-    if grow > 0:
+    if grow != 0:
         dist = dist - np.float32(grow)  # the signed distance to the grown boundary
         mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
     mask = mask.astype(np.float32)
@@ -785,7 +798,7 @@ def fit_frame(
             b_over_a=b_over_a,
             window=crop,
             line=settings.line,
-            sigma=stage.sigma if settings.soft_edge else None,
+            edge=stage_edge_px(stage, settings),
         )
         solved, capacity[stage.size] = solve_stage(
             topology, batch.params, data, stage, settings, capacity.get(stage.size)

@@ -26,9 +26,10 @@ SIZE = 256
 NOT_YET = (
     "measured (the bench's 20 configurations, the fit told the drawing's line; three draws "
     "of the chaotic fits, the starts' β as shipped and moved by ±1e-4 rad, starts one after "
-    "another): on the 15 split, IoU min 0.929-0.939, median 0.966-0.968; |Δu| median "
-    "0.03-0.08, max 0.12-0.16; ratio error max 0.17-0.24; β error on the 13 observable "
-    "median 6.6-10.5°, max 22-35° (batched with vmap, the earlier default: the same spread). "
+    "another, each stage's target grown by its soft edge beyond the last stage's): on the "
+    "15 split, IoU min 0.931-0.947, median 0.966-0.969; |Δu| median 0.029-0.034, max "
+    "0.11-0.23; ratio error max 0.22-0.25; β error on the 13 observable median 7.0-8.4°, "
+    "max 21-35° (batched with vmap, the earlier default: the same spread). "
     "The drawn keyframes themselves score IoU 0.932-0.984 against the extraction (four "
     "children: 0.93-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
     "~0.25 px out, and the loss (SoftRas' product, ½ ~0.18 px outside a tube's outline) "

@@ -254,20 +254,31 @@ def test_stages_that_differ_in_steps_only_share_one_compile():
     assert losses[2] < losses[0], losses  # (the first steps here are line-search trials)
 
 
-def test_a_stage_grows_the_target_by_where_the_soft_union_passes_half():
+def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_lies():
     """SoftRas' product passes ½ outside a tube's outline (`fit.solve.soft_edge_px`), the
-    more the blurrier, and a fit of the bare target went thin: at the 128² stage's σ = 0.3
-    a four-child bundle started at its own keyframe went from IoU 0.99 to 0.83 there. With
-    `SolveSettings.soft_edge` (off by default) each stage's target is grown by as much
-    (`make_data(sigma=…)`): on the bundles of
-    `fit.recovery` the grow that minimises the silhouette residual of the true keyframe was
-    0.6–0.8 px at σ = 0.3 and 0.1–0.2 px at σ = 0.02 (this gives 0.71 and 0.18)."""
+    farther the blurrier, and the 128² stage (σ = 0.3) thinned the fit: a four-child
+    bundle started at its own keyframe went from IoU 0.99 to 0.83 there. With
+    `SolveSettings.soft_edge` each stage's target is grown by how much farther out its
+    edge lies than the last stage's (`stage_edge_px`), so that its minimum is the last
+    stage's. Measured on the bundles of `fit.recovery`: the growth that minimised the true
+    keyframe's silhouette residual was 0.6–0.8 px at σ = 0.3 (this gives 0.71), and
+    0.1–0.2 px at σ = 0.02 against OpenGL's silhouette but −0.1–0.1 against the extraction
+    of its drawing (which lies ~0.25 px out), so the last stage is left as it is."""
+    import dataclasses
+
     from fit.extract import target_from_mask
     from fit.loss import encode, render
-    from fit.solve import hard_silhouette, make_data, pairs_for, soft_edge_px
+    from fit.solve import hard_silhouette, make_data, pairs_for, soft_edge_px, stage_edge_px
 
     assert soft_edge_px(0.02) == pytest.approx(0.1825, abs=1e-3)
     assert soft_edge_px(0.3) == pytest.approx(0.7067, abs=1e-3)
+    shipped = SolveSettings()
+    assert shipped.soft_edge
+    assert stage_edge_px(shipped.stages[0], shipped) == pytest.approx(0.7067 - 0.1825, abs=1e-3)
+    assert stage_edge_px(shipped.stages[-1], shipped) == 0.0
+    off = dataclasses.replace(shipped, soft_edge=False)
+    assert stage_edge_px(shipped.stages[0], off) == 0.0
+
     entry = manifest(SYNTHETIC)[1]
     drawn = truth_target(SYNTHETIC, entry)
     cam = frame_camera(drawn.image_size, drawn.root)
@@ -279,9 +290,9 @@ def test_a_stage_grows_the_target_by_where_the_soft_union_passes_half():
     target = target_from_mask(own, root=tuple(drawn.root))
     size, sigma = max(h, w) // 2, 0.3
     misfit = {}
-    for grown in (False, True):
-        data = make_data(target, cam, size, params, SMALL.weights, sigma=sigma if grown else None)
+    for edge in (0.0, soft_edge_px(sigma)):
+        data = make_data(target, cam, size, params, SMALL.weights, edge=edge)
         capacity = 2 * pairs_for(guess.topology, params, data, sigma)
         soft = np.asarray(render(guess.topology, params, data, sigma, capacity)[0])
-        misfit[grown] = float(((soft - np.asarray(data.mask)) ** 2).sum())
-    assert misfit[True] < 0.5 * misfit[False], misfit
+        misfit[edge] = float(((soft - np.asarray(data.mask)) ** 2).sum())
+    assert misfit[soft_edge_px(sigma)] < 0.5 * misfit[0.0], misfit
