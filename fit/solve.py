@@ -132,7 +132,8 @@ and back faces, the neighbours along it), for `soft_edge_px`."""
 
 def soft_edge_px(sigma: float, layers: int = SOFT_EDGE_LAYERS) -> float:
     """How far outside a tube's outline SoftRas' product (`model.SilhouetteSettings.union`)
-    passes ½ at blur `sigma` (px²): where each of `layers` triangles has `D = 1 − 2^{−1/n}`.
+    passes ½ at blur `sigma` (px²): where each of the `layers` triangles there has
+    `D = 1 − 2^{−1/layers}`.
     0.18 px at σ = 0.02, 0.71 px at σ = 0.3."""
     d = 1.0 - 2.0 ** (-1.0 / layers)
     return math.sqrt(sigma * math.log((1.0 - d) / d))
@@ -155,8 +156,8 @@ fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 
 σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
 so `σ` stays under a pixel from the start, and each stage's target is grown by how much
-farther out than the last stage's its soft edge lies (`SolveSettings.soft_edge`). Up to 800 steps at 256² (most fits stop at
-300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
+farther out than the last stage's its soft edge lies (`SolveSettings.soft_edge`). Up to
+800 steps at 256² (most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
 (250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
 the 20 bundles of `fit.recovery` (four starts), choosing after 150 steps at 256² instead
