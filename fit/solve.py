@@ -157,7 +157,8 @@ fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 
 (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
 so `σ` stays under a pixel from the start, and each stage's target is grown by how much
 farther out than the last stage's its soft edge lies (`SolveSettings.soft_edge`). Up to
-800 steps at 256² (most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios move slowly once the outline fits
+800 steps at 256² (most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios
+move slowly once the outline fits
 (250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
 the 20 bundles of `fit.recovery` (four starts), choosing after 150 steps at 256² instead
