@@ -153,13 +153,13 @@ DEFAULT_STAGES = (Stage(128, 0.3, 60), Stage(256, 0.02, 100), Stage(256, 0.02, 7
 starts are compared after the first 100 steps at 256² (`fit_frame`: every stage but the
 last solves every start). On the synthetic frames a child is 3–8 px wide at 256², and the
 fit is bound by resolution and steps there (20 steps at 256²: IoU median 0.93; 200 at
-σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer mesh thin
-(the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than one layer),
-so `σ` stays under a pixel from the start, and each stage's target is grown by how much
-farther out than the last stage's its soft edge lies (`SolveSettings.soft_edge`). Up to
-800 steps at 256² (most fits stop at 300–700 by the tolerances): `u`, `β` and the ratios
-move slowly once the outline fits
-(250 steps left `β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
+σ = 0.08: 0.96; 250 at σ = 0.02: 0.976, same frames). Blurry stages bias a multi-layer
+mesh thin (the soft union `1 − Π(1 − D)` of a tube's front and back faces is wider than
+one layer), so `σ` stays under a pixel from the start, and each stage's target is grown
+by how much farther out than the last stage's its soft edge lies
+(`SolveSettings.soft_edge`). Up to 800 steps at 256² (most fits stop at 300–700 by the
+tolerances): `u`, `β` and the ratios move slowly once the outline fits (250 steps left
+`β` 24° off, median, on bundles drawn from known keyframes; 800, 8°).
 Choosing the start at 128² picked by an outline too blurry to tell the starts apart: on
 the 20 bundles of `fit.recovery` (four starts), choosing after 150 steps at 256² instead
 gave IoU median 0.972 → 0.975 (≥ 0.97 on 16 of 20, from 13), `|Δu|` median 0.052 →
@@ -367,11 +367,14 @@ def make_data(
     `edge`: stage pixels by which the target is grown more (`SolveSettings.soft_edge`).
     """
     h, w = target.image_size
-    frame_px = max(h, w) / size  # the frame's pixels per stage pixel
     if window:
         x0, y0, side = lock_window(target)
-        frame_px = side / size
-    grow = line.shut + edge * frame_px
+        hr, wr = size, size
+    else:
+        hr, wr = stage_size((h, w), size)
+    # `edge` in the frame's pixels: per stage pixel, the window's side or the frame's width
+    # over the stage's (a frame smaller than `size` is fitted at its own size).
+    grow = line.shut + edge * (side if window else w) / wr
     mask, dist = target.mask, target.distance.astype(np.float32)
     if grow != 0:
         dist = dist - np.float32(grow)  # the signed distance to the grown boundary
@@ -384,7 +387,6 @@ def make_data(
         matrix[0, 3] -= x0  # orthographic: pixel = M[:2] · (X, 1), so a shift of origin
         matrix[1, 3] -= y0
         h = w = side
-    hr, wr = stage_size((h, w), size) if not window else (size, size)
     mask = cv2.resize(mask, (wr, hr), interpolation=cv2.INTER_AREA)
     dist = cv2.resize(dist, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
     r0 = 0.05 * min(hr, wr)

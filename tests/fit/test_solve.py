@@ -296,3 +296,7 @@ def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_l
         soft = np.asarray(render(guess.topology, params, data, sigma, capacity)[0])
         misfit[edge] = float(((soft - np.asarray(data.mask)) ** 2).sum())
     assert misfit[soft_edge_px(sigma)] < 0.5 * misfit[0.0], misfit
+    # A stage above the frame's size fits it at its own size: the growth is in its pixels.
+    at_own = make_data(target, cam, max(h, w), params, SMALL.weights, edge=0.5)
+    above = make_data(target, cam, 4 * max(h, w), params, SMALL.weights, edge=0.5)
+    assert np.array_equal(np.asarray(above.mask), np.asarray(at_own.mask))
