@@ -31,6 +31,7 @@ import dataclasses
 import functools
 import math
 import time
+from collections.abc import Callable
 
 import cv2
 import equinox as eqx
@@ -75,10 +76,12 @@ Rendered with `union="nearest"`, whose ½-level is the mesh's outline at any `σ
 pixels as OpenGL's silhouette of the keyframe (`hairfit score`, the preview). SoftRas'
 product put it ~0.18 px outside (IoU 0.947–0.98 against OpenGL's silhouette of the same
 mesh on bundles with children a few pixels wide; `model.SilhouetteSettings.union`)."""
-CLOSING_SUPERSAMPLE = 4
-"""How many times finer each way the grid is on which `hard_silhouette` shrinks the grown
+CLOSING_SUPERSAMPLE = 3
+"""How many times finer each way the grid is on which `closed_silhouette` shrinks the grown
 mesh back (the line art's closing), at most: the finer grid stays within
-`CLOSING_MAX_SAMPLES` (a 1080p frame 4× finer would be 33 M samples to render)."""
+`CLOSING_MAX_SAMPLES` (a 1080p frame 3× finer would be 19 M samples to render). Odd: a
+pixel's share of an odd grid is never exactly ½; on an even one an edge through the
+pixel's centre ties."""
 CLOSING_MAX_SAMPLES = 1 << 22
 
 
@@ -699,26 +702,51 @@ def hard_silhouette(
     """`(H, W)` bool: the near-hard silhouette (`IOU_SIGMA`) at `data`'s size, > ½.
 
     Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
-    as the drawing's line art would show it (gaps narrower than the line shut). The
-    shrinking is done on a grid up to `CLOSING_SUPERSAMPLE` × finer: shrinking the frame's own
-    pixels by a pixel leaves a diagonal edge's staircase up to half a pixel out (a tilted
-    lock drawn from a known keyframe and fitted: IoU 0.963 with that and the target grown
-    by whole pixels, 0.990 with the finer grid and the target grown by coverage).
+    as the drawing's line art would show it (gaps narrower than the line shut;
+    `closed_silhouette`). Shrinking the frame's own pixels by a pixel leaves a diagonal
+    edge's staircase up to half a pixel out (a tilted lock drawn from a known keyframe and
+    fitted: IoU 0.963 with that and the target grown by whole pixels, 0.990 with a finer
+    grid and the target grown by coverage).
     """
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
-    k = 1
-    if shut > 0:
-        k = max(1, min(CLOSING_SUPERSAMPLE, math.isqrt(CLOSING_MAX_SAMPLES // (h * w))))
     faces = jnp.asarray(mesh_faces(topology))
-    xy, size, grow = xy * k, (w * k, h * k), data.grow * k
-    capacity = _round_up(int(_pairs(xy, faces, size, jnp.float32(IOU_SIGMA), grow)))
-    mask = np.asarray(_hard_fn(capacity, size, grow)(xy, faces)) > 0.5
-    if shut > 0:  # erosion by a disc: the nearest sample outside is farther than `shut`
-        inside = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
-        mask = inside - 0.5 > shut * k
-        mask = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.5
-    return mask
+
+    def render(k: int, grow: float) -> np.ndarray:
+        size = (w * k, h * k)
+        capacity = _round_up(int(_pairs(xy * k, faces, size, jnp.float32(IOU_SIGMA), grow * k)))
+        return np.asarray(_hard_fn(capacity, size, grow * k)(xy * k, faces)) > 0.5
+
+    if shut <= 0:
+        return render(1, data.grow)
+    return closed_silhouette(render, (h, w), data.grow, shut)
+
+
+def closed_silhouette(
+    render: Callable[[int, float], np.ndarray], shape: tuple[int, int], grow: float, shut: float
+) -> np.ndarray:
+    """The shape grown by `grow` and shrunk back by `shut` frame pixels, at the frame's size.
+
+    `render(k, g)`: the shape grown by `g` frame pixels, sampled at the pixel centres of a
+    grid `k` × finer. The closing holds the shape grown by `grow − shut`, which is
+    rendered exactly; the shrunk finer grid adds to it only where the growth shut a gap.
+    The finer grid alone (4× then) left the closing ~0.1 px thin, IoU median 0.975
+    against OpenGL's silhouette closed at 8× (`fit.recovery`'s 20 keyframes); with the
+    exact part, 0.994.
+    """
+    k = closing_supersample(shape)
+    inside = ndi.distance_transform_edt(np.pad(render(k, grow), 1))[1:-1, 1:-1]
+    shrunk = (inside - 0.5 > shut * k).astype(np.float32)  # the nearest sample out is farther
+    covered = cv2.resize(shrunk, (shape[1], shape[0]), interpolation=cv2.INTER_AREA) > 0.5
+    return render(1, grow - shut) | covered
+
+
+def closing_supersample(shape: tuple[int, int]) -> int:
+    """How many times finer `closed_silhouette` shrinks a frame of `shape`: odd, at most
+    `CLOSING_SUPERSAMPLE`."""
+    h, w = shape
+    k = max(1, min(CLOSING_SUPERSAMPLE, math.isqrt(CLOSING_MAX_SAMPLES // (h * w))))
+    return k - (1 - k % 2)
 
 
 @functools.cache

@@ -300,3 +300,38 @@ def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_l
     at_own = make_data(target, cam, max(h, w), params, SMALL.weights, edge=0.5)
     above = make_data(target, cam, 4 * max(h, w), params, SMALL.weights, edge=0.5)
     assert np.array_equal(np.asarray(above.mask), np.asarray(at_own.mask))
+
+
+def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
+    """`closed_silhouette` (the reported IoU's, with a line) against exact closings: a disk
+    grown by a line and shrunk by half of it is the disk grown by half a line, to 0.03 px
+    of boundary on average over disks of random radius and sub-pixel centre (the finer
+    grid alone, 4× then, left it 0.14 px thin); two disks 1.2 px apart, grown by 2 px, are
+    joined across the gap, which stays open when grown by 0.5 px (less than half of it)."""
+    from fit.solve import closed_silhouette, closing_supersample
+
+    assert all(closing_supersample((s, s)) % 2 == 1 for s in (64, 256, 700, 1080, 4000))
+    rng = np.random.default_rng(7)
+    size = 48
+
+    def disks(centres, r):
+        def render(k, grow):
+            px = (np.arange(size * k) + 0.5) / k
+            d2 = [(px[None, :] - cx) ** 2 + (px[:, None] - cy) ** 2 for cx, cy in centres]
+            return np.min(d2, axis=0) < (r + grow) ** 2
+
+        return render
+
+    errors = []
+    for _ in range(24):
+        centre, r = rng.uniform(20, 28, 2), rng.uniform(6, 16)
+        closed = closed_silhouette(disks([centre], r), (size, size), 2.0, 1.0)
+        exact = disks([centre], r + 1.0)(1, 0.0)
+        errors.append((int(closed.sum()) - int(exact.sum())) / (2 * np.pi * (r + 1.0)))
+    assert abs(np.mean(errors)) < 0.03, errors
+
+    r, gap = 8.0, 1.2
+    middle = 24.5  # pixel (24, 24)'s centre
+    pair = disks([(middle - r - gap / 2, middle), (middle + r + gap / 2, middle)], r)
+    assert closed_silhouette(pair, (size, size), 2.0, 1.0)[24, 24]
+    assert not closed_silhouette(pair, (size, size), 0.5, 0.25)[24, 24]
