@@ -215,9 +215,8 @@ class SolveSettings:
             within 0.05 on 6, 7, 6 against 5, 6, 5; `β` within 10° on 8, 8, 8 of 13
             against 8, 6, 8. Growing the last stage's target too (by its whole 0.18 px)
             made the outlines closer and the bundles fat (against their true silhouettes
-            median 0.960, from 0.975): the extraction puts a drawing's boundary ~0.25 px
-            out, which the last stage's 0.18 px happens to offset (the growth that fits a
-            drawn keyframe best there: −0.1 to 0.1 px).
+            median 0.960, from 0.975); the growth that fits a drawn keyframe best there
+            is −0.1 to 0.1 px (the extraction puts a toon drawing's boundary ~0.1 px out).
         batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
             `"loop"` one after another (each stopping at its own tolerance), `"auto"`
             (default) the loop on the CPU and `vmap` on an accelerator (where a batch

@@ -27,19 +27,17 @@ NOT_YET = (
     "measured (the bench's 20 configurations, the fit told the drawing's line; three draws "
     "of the chaotic fits, the starts' β as shipped and moved by ±1e-4 rad, starts one after "
     "another, each stage's target grown by its soft edge beyond the last stage's): on the "
-    "15 split, IoU min 0.931-0.947, median 0.966-0.969; |Δu| median 0.029-0.034, max "
-    "0.11-0.23; ratio error max 0.22-0.25; β error on the 13 observable median 7.0-8.4°, "
-    "max 21-35° (batched with vmap, the earlier default: the same spread). "
-    "The drawn keyframes themselves score IoU 0.932-0.984 against the extraction (four "
-    "children: 0.93-0.96): the extraction counts pixels its 2x grid leaves half covered in, "
-    "~0.25 px out, and the loss (SoftRas' product, ½ ~0.18 px outside a tube's outline) "
-    "wants the mesh thinner than it is. Where children part the drawn outline hides "
-    "the first 4 px of the gap, and β and the ratios trade inside one outline: fitted to "
-    "the true silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°. "
-    "Removing both biases (tried) fits outlines closer (median 0.979) and u and β worse "
-    "(β median 8-11°), and fits from the true keyframes end at a lower loss on 13 of 15 "
-    "split bundles yet still up to 0.09 off in u: the split needs evidence beyond the "
-    "outline (the drawing's inside tells the basins apart: Recovery.inside_difference)"
+    "15 split, IoU ≥ 0.97 on 13, 12, 13 (min 0.952-0.964; bundle 2, three children, below "
+    "in all three, CI's one miss); |Δu| median 0.029-0.034, max 0.11-0.23; ratio error max "
+    "0.22-0.25; β error on the 13 observable median 7.0-8.4°, max 21-35° (batched with "
+    "vmap, the earlier default: the same spread). The drawn keyframes themselves score IoU "
+    "0.950-0.987 against the extraction (median 0.970; unsplit 0.987-0.992): where "
+    "children part the drawn outline hides the first 4 px of the gap, and β and the ratios "
+    "trade inside one outline. Fits started at the true keyframes keep β within 10° on all "
+    "13 but move u up to 0.067 off and the ratios up to 0.17: fitted to the true "
+    "silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°. The "
+    "split needs evidence beyond the outline (the drawing's inside tells the basins apart: "
+    "Recovery.inside_difference)"
 )
 
 
@@ -71,9 +69,10 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
-    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.974 and
-    0.976 on CI's two). With children they score 0.933-0.971: the extraction puts
-    outlines ~0.25 px out, which thin children feel most (`NOT_YET`)."""
+    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and
+    0.988 on CI's two; 0.974 and 0.976 while the closing of the line art in the reported
+    IoU was ~0.1 px thin, `fit.solve.closed_silhouette`). With children they score
+    0.950-0.987 on CI's six: the line hides the start of the gaps (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 
@@ -97,8 +96,8 @@ def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
     "the loss's soft silhouette (SoftRas' product) passes ½ ~0.15 px outside a tube's "
     "outline, so the fit comes out thin: IoU 0.984 here, 0.90-0.984 on the bench's 20 "
     "(recovery.silhouette); growing the loss's target by that much instead gave 0.989 "
-    "here and 0.96-0.98 where four children had 0.90-0.92, but fits to drawings worse "
-    "while the extraction is ~0.25 px fat"
+    "here and 0.96-0.98 where four children had 0.90-0.92, but made the fits to drawings "
+    "fat (true-silhouette IoU median 0.960, from 0.975)"
 ))  # fmt: skip
 def test_a_keyframe_fitted_to_its_own_silhouette_matches_it(own_silhouette):
     assert own_silhouette.iou >= 0.99, own_silhouette.iou

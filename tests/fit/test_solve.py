@@ -263,7 +263,7 @@ def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_l
     stage's. Measured on the bundles of `fit.recovery`: the growth that minimised the true
     keyframe's silhouette residual was 0.6–0.8 px at σ = 0.3 (this gives 0.71), and
     0.1–0.2 px at σ = 0.02 against OpenGL's silhouette but −0.1–0.1 against the extraction
-    of its drawing (which lies ~0.25 px out), so the last stage is left as it is."""
+    of its drawing (which lies ~0.1 px out), so the last stage is left as it is."""
     import dataclasses
 
     from fit.extract import target_from_mask
