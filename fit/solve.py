@@ -731,7 +731,7 @@ def closed_silhouette(
     rendered exactly; the shrunk finer grid adds to it only where the growth shut a gap.
     The finer grid alone (4× then) left the closing ~0.1 px thin, IoU median 0.975
     against OpenGL's silhouette closed at 8× (`fit.recovery`'s 20 keyframes); with the
-    exact part, 0.994.
+    exact part, 0.995.
     """
     k = closing_supersample(shape)
     inside = ndi.distance_transform_edt(np.pad(render(k, grow), 1))[1:-1, 1:-1]

@@ -306,8 +306,9 @@ def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
     """`closed_silhouette` (the reported IoU's, with a line) against exact closings: a disk
     grown by a line and shrunk by half of it is the disk grown by half a line, to 0.03 px
     of boundary on average over disks of random radius and sub-pixel centre (the finer
-    grid alone, 4× then, left it 0.14 px thin); two disks 1.2 px apart, grown by 2 px, are
-    joined across the gap, which stays open when grown by 0.5 px (less than half of it)."""
+    grid alone, 4× then, left it 0.14 px thin). Two disks 1.2 px apart, grown by 1 px and
+    shrunk by 0.5, are joined across the gap, which the disks grown by the difference
+    leave open (the finer grid's part); grown by 0.5 px (less than half the gap), not."""
     from fit.solve import closed_silhouette, closing_supersample
 
     assert all(closing_supersample((s, s)) % 2 == 1 for s in (64, 256, 700, 1080, 4000))
@@ -333,5 +334,6 @@ def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
     r, gap = 8.0, 1.2
     middle = 24.5  # pixel (24, 24)'s centre
     pair = disks([(middle - r - gap / 2, middle), (middle + r + gap / 2, middle)], r)
-    assert closed_silhouette(pair, (size, size), 2.0, 1.0)[24, 24]
+    assert not pair(1, 0.5)[24, 24]
+    assert closed_silhouette(pair, (size, size), 1.0, 0.5)[24, 24]
     assert not closed_silhouette(pair, (size, size), 0.5, 0.25)[24, 24]
