@@ -712,9 +712,9 @@ def hard_silhouette(
     faces = jnp.asarray(mesh_faces(topology))
 
     def render(k: int, grow: float) -> np.ndarray:
-        size = (w * k, h * k)
-        capacity = _round_up(int(_pairs(xy * k, faces, size, jnp.float32(IOU_SIGMA), grow * k)))
-        return np.asarray(_hard_fn(capacity, size, grow * k)(xy * k, faces)) > 0.5
+        fine, size, fine_grow = xy * k, (w * k, h * k), grow * k
+        capacity = _round_up(int(_pairs(fine, faces, size, jnp.float32(IOU_SIGMA), fine_grow)))
+        return np.asarray(_hard_fn(capacity, size, fine_grow)(fine, faces)) > 0.5
 
     if shut <= 0:
         return render(1, data.grow)
@@ -745,7 +745,7 @@ def closing_supersample(shape: tuple[int, int]) -> int:
     `CLOSING_SUPERSAMPLE`."""
     h, w = shape
     k = max(1, min(CLOSING_SUPERSAMPLE, math.isqrt(CLOSING_MAX_SAMPLES // (h * w))))
-    return k - (1 - k % 2)
+    return k if k % 2 else k - 1
 
 
 @functools.cache
