@@ -43,6 +43,7 @@ placed to half a pixel before the mask is averaged back to the frame's size.
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from dataclasses import dataclass
@@ -450,21 +451,21 @@ def _is_lock_tone(colour: np.ndarray, lock: np.ndarray, lab: np.ndarray, paint: 
 
 
 def _claim_tip_pockets(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
-    """Give the lock the pockets that hang off it.
+    """Give the lock the pockets and the children that hang off it.
 
     A thin tip that its two outline strokes pinch shut is a pocket whose border with the
     lock is only the pinch, while a sliver shut in between the lock and something else
-    shares a whole side with it. A thin child drawn over or behind its lock is shut in by
-    its own outline and the inner contour along the lock, so it shares a whole side too;
-    it is told from a sliver by what lies around it: only the lock and the background
-    (a sliver of a neighbour touches the neighbour), and by its colour: painted, unlike
-    the background (a sliver of the background between two children), and one of the
-    lock's own tones, such as its shadow band (a sliver of the face between two children
-    is not). A child's pockets can hang off one another, so the lock grows until no
-    pocket is left to claim.
+    shares a whole side with it. A child drawn over or behind its lock is shut in by its
+    own outline and the inner contour along the lock, so it shares a whole side too; it is
+    told from a sliver by what lies around it: only the lock and the background (a sliver
+    of a neighbour touches the neighbour), and by its colour: painted, unlike the
+    background (a sliver of the background between two children), and one of the lock's
+    own tones, such as its shadow band (a sliver of the face between two children is
+    not). A thin child is a pocket (the erosion erased it whole); a wider one has cores
+    of its own, which necks may cut into several regions, so it is judged whole: the
+    regions it reaches across ink-free borders (`_grow_through_necks`). A child's parts
+    can hang off one another, so the lock grows until nothing is left to claim.
     """
-    if not regions.pockets:
-        return lock
     labels = regions.labels
     s = regions.scale
     h, w = labels.shape
@@ -472,43 +473,66 @@ def _claim_tip_pockets(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> 
     if s > 1:
         lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
     paint = ~regions.ink
+    background = regions.background_label
     n = int(labels.max()) + 1
     # Each region's median colour over its ink-free pixels, against the background's.
     median_colour = np.full((n, 3), np.nan)
     for r in np.unique(labels[paint]):
         median_colour[r] = np.median(lab[paint & (labels == r)], axis=0)
-    painted = (
-        np.linalg.norm(median_colour - median_colour[regions.background_label], axis=1)
-        >= _PAINTED_DELTA_E
-    )
+    painted = np.linalg.norm(median_colour - median_colour[background], axis=1) >= _PAINTED_DELTA_E
+
+    border = np.zeros(n, bool)
+    border[np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])] = True
+
+    @functools.cache
+    def part(p: int) -> np.ndarray | None:
+        """The labels claimed with `p`: itself if a pocket, else all it reaches by necks;
+        None where that is no child: it runs off the frame (the head, a neighbour drawn
+        cut off) or outgrows the lock."""
+        if p in regions.pockets:
+            return np.array([p])
+        reach = _grow_through_necks(regions, p)
+        members = np.unique(labels[reach])
+        if border[members].any() or reach.sum() > lock.sum():
+            return None
+        return members
+
     out = lock.copy()
-    unclaimed = set(regions.pockets)
+    unclaimed = set(np.unique(labels[~lock]).tolist()) - {background}
     while unclaimed:
         ring = cv2.dilate(out.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~out
         touching = set(np.unique(labels[ring]).tolist()) & unclaimed
-        claimed = set()
+        claimed: set[int] = set()
         for p in sorted(touching):
-            rr, cc = np.nonzero(labels == p)
+            if p in claimed:
+                continue
+            members = part(p)
+            if members is None:
+                continue
+            rr, cc = np.nonzero(np.isin(labels, members))
             r0, r1 = max(rr.min() - 2, 0), min(rr.max() + 3, h)
             c0, c1 = max(cc.min() - 2, 0), min(cc.max() + 3, w)
             sub = labels[r0:r1, c0:c1]
-            mine = sub == p
+            mine = np.isin(sub, members) & ~out[r0:r1, c0:c1]
             edge = cv2.dilate(mine.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
             edge &= ~mine
             total = int(edge.sum())
             shared = int((edge & out[r0:r1, c0:c1]).sum())
             if not total:
                 continue
-            pinched = shared < _TIP_POCKET_SHARE * total
+            pinched = p in regions.pockets and shared < _TIP_POCKET_SHARE * total
             around = np.unique(sub[edge & ~out[r0:r1, c0:c1]])
             no_painted_neighbour = not any(painted[a] and a not in regions.pockets for a in around)
+            inside = paint[r0:r1, c0:c1] & mine
+            colour = (
+                np.median(lab[r0:r1, c0:c1][inside], axis=0) if inside.any() else np.full(3, np.nan)
+            )
+            is_painted = np.linalg.norm(colour - median_colour[background]) >= _PAINTED_DELTA_E
             if pinched or (
-                painted[p]
-                and no_painted_neighbour
-                and _is_lock_tone(median_colour[p], out, lab, paint)
+                is_painted and no_painted_neighbour and _is_lock_tone(colour, out, lab, paint)
             ):
                 out[r0:r1, c0:c1] |= mine
-                claimed.add(p)
+                claimed.update(int(m) for m in members)
         if not claimed:
             break
         unclaimed -= claimed

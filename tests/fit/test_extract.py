@@ -247,6 +247,37 @@ def test_thin_child_in_the_shadow_tone_is_kept():
     assert mask_iou(t.mask, truth((body | thin) & ~head, size)) >= 0.95
 
 
+def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
+    """A child drawn over its lock and outlined all round, as a 512² toon drawing draws
+    one: wide enough for cores of its own (not a pocket), which its narrowing tip cuts
+    into several regions joined by necks. It shares a whole side with the lock, across
+    its inner contour, and touches nothing else but the background, in the lock's tone:
+    it is the lock's. Claimed only as pockets, the lock lost it (a child of two)."""
+    size = 128
+    lit = (204, 128, 76)
+    trunk_and_right_child = np.array([[50, 10], [80, 10], [82, 60], [90, 120], [66, 60], [52, 50]])
+    body = raster(trunk_and_right_child.astype(float), size)
+    wide = raster(np.array([[52, 34], [66, 34], [40, 122]], float), size)
+    canvas = np.empty((size * SS, size * SS, 3), np.float32)
+    canvas[:] = BG
+    canvas[body] = lit
+    outline(canvas, body)
+    canvas[wide] = lit
+    outline(canvas, wide)
+    head = np.zeros_like(body)
+    head[: 16 * SS] = True
+    canvas[head] = lit
+    canvas[16 * SS - 4 : 16 * SS + 4] = INK
+    t = extract_lock(finish(canvas, size), seed=(70, 30), root=(65, 16))
+    kept = truth(wide & ~body, size)
+    assert (t.mask & kept).sum() >= 0.9 * kept.sum()
+    assert t.children == 2
+    assert mask_iou(t.mask, truth((body | wide) & ~head, size)) >= 0.95
+    # The head, painted in the lock's tone and touching only it and the background, runs
+    # off the frame: it is not a child.
+    assert not t.mask[: 16 - 2].any()
+
+
 def test_pale_blonde_on_white():
     canvas, m, size = draw_lock(hair=(250, 242, 214), ink=(150, 140, 120), width=1.5)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
