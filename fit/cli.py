@@ -154,6 +154,12 @@ def fit(
         "--line-outside",
         help="the line lies outside the shape (toon renders: an inverted hull), not centred",
     ),
+    thorough: bool = typer.Option(
+        False,
+        "--thorough",
+        help="frames above 256 px: two more stages at the frame's resolution (up to 512 px) "
+        "and every start of the first frame solved to the end (slower, closer)",
+    ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
@@ -205,7 +211,10 @@ def fit(
         targets.append(target)
     init_kf = load_keyframes(init) if init is not None else None
     line = solve.LineArt(line_width, outside=line_outside)
-    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
+    if thorough:
+        settings = solve.thorough_settings(targets[0].image_size, solver=solver, line=line)
+    else:
+        settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
     scores = None
     if q == "auto":
         estimate = estimate_children(targets)

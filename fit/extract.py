@@ -29,8 +29,10 @@ How a lock is found (`extract_lock`)
    neighbouring regions whose shared border is mostly ink-free are the same region. A
    pocket that touches the lock only through a pinch (a thin tip whose outline strokes
    meet) joins it too; a sliver that shares a whole side with the lock does not, unless
-   it is a thin child shut in by its outline and an inner contour (painted in one of the
-   lock's tones, with nothing painted around it but the lock).
+   it is a child shut in by its outline and an inner contour (painted in one of the
+   lock's tones, with nothing painted around it but the lock; a child wide enough for
+   cores of its own is judged whole, with the regions it reaches across necks, and never
+   where it runs off the frame or outgrows the lock).
 5. *Settle*: within 1.5 px of the boundary, a second watershed of the ink coverage (grey
    value relative to each side's plateau) moves the boundary onto the stroke's centre
    line, which the darkness alone misplaces towards dark hair.

@@ -27,6 +27,9 @@ The fit is told how the drawing was drawn (`fit.solve.LineArt`): a line `outline
 outside the shape. The extraction takes the line's middle, half a line outside the true
 silhouette, and where children part the line shuts the gap between them until it is two
 lines wide (measured before the fit modelled it: the split came out ~0.1 late in `u`).
+
+`python -m fit.recovery [--size N] [--bundles N] [--thorough]` draws, fits and scores the
+bench's bundles, one JSON line each, then how many meet each bar (`summary`).
 """
 
 from __future__ import annotations
@@ -279,3 +282,63 @@ def recover(
         iou_of_truth=mask_iou(truth_closed, target.mask),
         inside_difference=difference,
     )
+
+
+U_TOLERANCE = 0.03
+RATIO_TOLERANCE = 0.05
+
+
+def summary(runs: list[Recovery]) -> dict:
+    """How many of `runs` meet each of item 1's bars: the IoU over all, `u` and the ratios
+    over the split ones, `β` over the split ones where it is observable."""
+    split = [r for r in runs if r.children > 1]
+    observable = [r for r in split if r.beta_observable]
+    return {
+        "bundles": len(runs),
+        "iou_at_bar": sum(r.iou >= IOU_BAR for r in runs),
+        "iou_min": round(min(r.iou for r in runs), 4),
+        "split": len(split),
+        "u_at_bar": sum(r.u_error <= U_TOLERANCE for r in split),
+        "ratios_at_bar": sum(r.ratio_error <= RATIO_TOLERANCE for r in split),
+        "beta_observable": len(observable),
+        "beta_at_bar": sum(r.beta_error_deg <= BETA_TOLERANCE_DEG for r in observable),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """`python -m fit.recovery`: item 1's bundles drawn, fitted and scored, one JSON line
+    each, then the counts at each bar (`summary`)."""
+    import argparse
+    import json
+
+    from fit._toon import ToonRenderer
+    from fit.solve import SolveSettings, thorough_settings
+
+    parser = argparse.ArgumentParser(prog="python -m fit.recovery", description=main.__doc__)
+    parser.add_argument("--size", type=int, default=256, help="the drawings' side in pixels")
+    parser.add_argument("--bundles", type=int, default=20, help="how many (the bench's first N)")
+    parser.add_argument(
+        "--thorough", action="store_true", help="fit with `fit.solve.thorough_settings`"
+    )
+    args = parser.parse_args(argv)
+    size = (args.size, args.size)
+    settings = thorough_settings(size) if args.thorough else SolveSettings()
+    rng = np.random.default_rng(2026)  # the bench's and the tests' configurations
+    configs = [random_configuration(rng, 1 + k % 4, args.size) for k in range(args.bundles)]
+    renderer = ToonRenderer()
+    runs = []
+    try:
+        for k, config in enumerate(configs):
+            r = recover(config, renderer, settings)
+            runs.append(r)
+            row = {"bundle": k, "children": r.children, "iou": round(r.iou, 4)}
+            row |= {"u_error": round(r.u_error, 4), "ratio_error": round(r.ratio_error, 4)}
+            row |= {"beta_error_deg": round(r.beta_error_deg, 2), "observable": r.beta_observable}
+            print(json.dumps(row | {"seconds": round(r.seconds, 1)}), flush=True)
+    finally:
+        renderer.release()
+    print(json.dumps({"summary": summary(runs)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -173,6 +173,39 @@ fits are chaotic in the float round-off, and the starts moved by 1e-4 rad put `�
 error anywhere from 3° to 11° (`SolveSettings.batch`)."""
 
 
+THOROUGH_MAX_SIZE = 512
+"""The finest stage of `thorough_settings`: the frame's longer side up to this."""
+
+
+def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
+    """Settings that trade time for accuracy on frames above the stages' 256²
+    (`hairfit fit --thorough`): two more stages at the frame's own resolution (up to
+    `THOROUGH_MAX_SIZE`), and every `(β, u)` start solved to the end, the least final
+    loss kept (`SolveSettings.starts_through`). `kw`: other `SolveSettings` fields.
+
+    On `fit.recovery`'s 20 bundles drawn at 512² (`python -m fit.recovery --size 512
+    --thorough`, 10 min): outline IoU ≥ 0.97 on all 20 (min 0.984); of the 15 split, `β`
+    within 10° on all 13 observable (median 1.1°), ratios within 0.05 on 14, `|Δu|`
+    within 0.03 on 11; a split bundle's fit 12-63 s (median 30 s, compiles included).
+    The shipped settings on the same drawings (`--size 512`): IoU min 0.971, `β` on 6,
+    ratios on 9, `u` on 10. Fitted from the true keyframes with these stages, all four
+    bars hold on all 15: at 512² the loss's minimum is at the truth, and starts chosen
+    early miss its basin. At 256² the same (every start to the end, one
+    more 256² stage) was no closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963): there
+    the lower loss is not the truer fit, so frames up to 256² get the shipped settings.
+    """
+    side = min(max(image_size), THOROUGH_MAX_SIZE)
+    if side <= DEFAULT_STAGES[-1].size:
+        return SolveSettings(**kw)
+    stages = (
+        DEFAULT_STAGES[0],
+        DEFAULT_STAGES[1],
+        Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[1].steps),
+        Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[-1].steps),
+    )
+    return SolveSettings(stages=stages, starts_through=len(stages), **kw)
+
+
 def stage_edge_px(stage: Stage, settings: SolveSettings) -> float:
     """How much farther out (stage px) `stage`'s soft silhouette passes ½ than the last
     stage's: the growth of its target with `settings.soft_edge` (else 0), so that every
@@ -217,6 +250,11 @@ class SolveSettings:
             made the outlines closer and the bundles fat (against their true silhouettes
             median 0.960, from 0.975); the growth that fits a drawn keyframe best there
             is −0.1 to 0.1 px (the extraction puts a toon drawing's boundary ~0.1 px out).
+        starts_through: how many stages every `(β, u)` start is solved through before the
+            one of least loss goes on alone (None: all but the last; as many as there
+            are, or more: every start solved to the end, the least final loss kept). At 512²
+            that finds the truth's basin far more often; at 256² it does not
+            (`thorough_settings`).
         batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
             `"loop"` one after another (each stopping at its own tolerance), `"auto"`
             (default) the loop on the CPU and `vmap` on an accelerator (where a batch
@@ -246,6 +284,7 @@ class SolveSettings:
     atol: float = 1e-6
     batch: str = "auto"
     soft_edge: bool = True
+    starts_through: int | None = None
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
@@ -254,6 +293,8 @@ class SolveSettings:
             raise ValueError(f"batch must be 'auto', 'vmap' or 'loop', got {self.batch!r}")
         if not self.stages:
             raise ValueError("stages must not be empty")
+        if self.starts_through is not None and self.starts_through < 1:
+            raise ValueError(f"starts_through must be ≥ 1, got {self.starts_through!r}")
 
     @property
     def batched(self) -> bool:
@@ -813,7 +854,8 @@ def fit_frame(
     # The (β, u) starts go on through every stage but the last (told apart only at 256²);
     # a warm start and its alternatives are told apart after the first stage (a sequence
     # frame's: the 24-frame sequence took 72 s choosing later, 47 s choosing there).
-    batched_stages = max(1, len(settings.stages) - 1) if many else 1
+    through = settings.starts_through or max(1, len(settings.stages) - 1)
+    batched_stages = min(through, len(settings.stages)) if many else 1
     for k, stage in enumerate(settings.stages):
         if len(batch.params) > 1 and k == batched_stages:
             batch = batch.best()
@@ -894,6 +936,7 @@ __all__ = [
     "hard_silhouette",
     "make_data",
     "solve_stage",
+    "thorough_settings",
     "loss",
     "render",
 ]

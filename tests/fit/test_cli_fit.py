@@ -68,3 +68,25 @@ def test_fit_with_the_line_modelled(tmp_path, capsys, monkeypatch):
         assert code == 0, err
         (rows[width],) = json.loads(stdout)["frames"]
     assert rows["2.2"]["iou"] >= 0.92 and rows["2.2"]["loss"] != rows["0"]["loss"]
+
+
+def test_thorough_reaches_the_fit(tmp_path, capsys, monkeypatch):
+    """`--thorough` fits with `fit.solve.thorough_settings` for the frame's size (here a
+    spy that returns the tests' small settings, told the command's solver)."""
+    monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
+    asked = []
+
+    def spy(image_size, **kw):
+        asked.append((image_size, kw["solver"]))
+        return solve.SolveSettings(stages=SMALL.stages, starts=(), **kw)
+
+    monkeypatch.setattr(solve, "thorough_settings", spy)
+    frame = str(SYNTHETIC / "lock_000.png")
+    mask = str(SYNTHETIC / "lock_000_mask.png")
+    out = tmp_path / "kf.json"
+    args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
+    code, stdout, err = _run([*args, "--thorough"], capsys)
+    assert code == 0, err
+    assert asked == [((256, 256), "bfgs")]
+    (row,) = json.loads(stdout)["frames"]
+    assert row["iou"] >= 0.92

@@ -203,3 +203,28 @@ def test_the_bench_reports_the_inside_of_split_bundles_only():
     figures = _errors([run(1, 20.0), run(2, 8.0), run(3, 4.0), run(4, 2.0)])
     assert figures["inside_difference_median"] == 4.0
     assert figures["inside_difference_max"] == 8.0
+
+
+def test_the_summary_counts_each_bar_over_its_own_bundles():
+    """`python -m fit.recovery`'s counts: the IoU over all, `u` and the ratios over the
+    split, `β` over the split where it is observable."""
+    from fit.recovery import Recovery, summary
+
+    def run(children, iou, du, ratio, beta, observable):
+        return Recovery(
+            children=children, iou=iou, iou_truth=iou, u_truth=0.5, u_fitted=0.5 + du,
+            ratio_error=ratio, beta_truth_deg=0.0, beta_fitted_deg=beta,
+            beta_error_deg=beta, beta_observable=observable, seconds=1.0, loss=0.0,
+            iou_of_truth=iou, inside_difference=0.0,
+        )  # fmt: skip
+
+    runs = [
+        run(1, 0.99, 0.0, 0.0, 0.0, True),  # unsplit: counted for the IoU only
+        run(2, 0.96, 0.02, 0.06, 12.0, True),
+        run(3, 0.98, -0.04, 0.01, 3.0, True),
+        run(4, 0.975, 0.01, 0.05, 30.0, False),
+    ]
+    assert summary(runs) == {
+        "bundles": 4, "iou_at_bar": 3, "iou_min": 0.96, "split": 3, "u_at_bar": 2,
+        "ratios_at_bar": 2, "beta_observable": 2, "beta_at_bar": 1,
+    }  # fmt: skip

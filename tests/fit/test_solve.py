@@ -230,6 +230,50 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
     assert len({(round(float(p.beta), 3), round(float(p.u_logit), 3)) for p in in_turn.params}) == 3
 
 
+def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_through():
+    from fit.solve import DEFAULT_STAGES, THOROUGH_MAX_SIZE, thorough_settings
+
+    for side in (200, 256):  # measured no closer there: the shipped settings
+        assert thorough_settings((side, side), solver="lm") == SolveSettings(solver="lm")
+    for side, finest in ((300, 300), (512, 512), (1080, THOROUGH_MAX_SIZE)):
+        settings = thorough_settings((side, side // 2), solver="lm")
+        assert [s.size for s in settings.stages[-2:]] == [finest, finest]
+        assert settings.stages[:2] == DEFAULT_STAGES[:2]
+        assert settings.starts_through == len(settings.stages) and settings.solver == "lm"
+    with pytest.raises(ValueError, match="starts_through"):
+        SolveSettings(starts_through=0)
+
+
+def test_starts_through_is_how_many_stages_every_start_is_solved_through(monkeypatch):
+    """The shipped fit solves every start through all stages but the last, then the one of
+    least loss alone; `starts_through` = all of them solves each to the end."""
+    import fit.solve as solve
+    from fit.solve import Stage
+
+    entry = manifest(SYNTHETIC)[1]
+    target = truth_target(SYNTHETIC, entry)
+    cam = frame_camera(target.image_size, target.root)
+    guess = first_guess(target, cam, children=entry["k"])
+    assert guess.topology.children > 1  # else there is no multi-start
+    solved = []
+    real = solve.solve_stage
+
+    def counting(topology, starts, *args, **kw):
+        solved.append(len(starts))
+        return real(topology, starts, *args, **kw)
+
+    monkeypatch.setattr(solve, "solve_stage", counting)
+    stages = (Stage(64, 0.3, 3), Stage(64, 0.3, 3), Stage(64, 0.02, 3))
+    tiny = SolveSettings(stages=stages, starts=((0.25, 0.0), (0.55, -0.15)), batch="loop")
+    counts = {}
+    for through in (None, 1, 3, 9):
+        solved.clear()
+        result = fit_guess(target, cam, guess, dataclasses.replace(tiny, starts_through=through))
+        counts[through] = list(solved)
+        assert np.isfinite(result.loss)
+    assert counts == {None: [2, 2, 1], 1: [2, 1, 1], 3: [2, 2, 2], 9: [2, 2, 2]}
+
+
 def test_stages_that_differ_in_steps_only_share_one_compile():
     """A stage's steps are dynamic (`fit.solve._StepCap`): the solve stops after exactly
     that many (it does not converge in so few), and one compile serves every count."""
