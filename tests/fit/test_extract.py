@@ -219,32 +219,44 @@ def test_split_lock_counts_children_and_keeps_thin_tips():
     assert len(t.branch_points) >= 1
 
 
+def draw_child_over_lock(lock, child, lit, child_colour, shade=None, size=128):
+    """A 128² frame: a lock (trunk and one child, polygon `lock`) under a head band, and
+    a child (polygon `child`) painted over it in `child_colour`, each outlined all round
+    (so the child's outline runs across the lock as an inner contour); `shade`: a shadow
+    band down the lock's right side. Returns the frame and the lock's, the child's and
+    the head's masks at 4x."""
+    body = raster(np.asarray(lock, float), size)
+    over = raster(np.asarray(child, float), size)
+    canvas = np.empty((size * SS, size * SS, 3), np.float32)
+    canvas[:] = BG
+    canvas[body] = lit
+    if shade is not None:
+        canvas[body & ~np.roll(body, -6 * SS, axis=1)] = shade
+    outline(canvas, body)
+    canvas[over] = child_colour
+    outline(canvas, over)
+    head = np.zeros_like(body)
+    head[: 16 * SS] = True
+    canvas[head] = lit
+    canvas[16 * SS - 4 : 16 * SS + 4] = INK
+    return finish(canvas, size), body, over, head
+
+
 def test_thin_child_in_the_shadow_tone_is_kept():
     """A thin child drawn in the hair's shadow tone over its lock, beside its lit sibling,
     outlined all round (so its outline runs across the lock as an inner contour): it is
     as narrow and dark as a stroke and shut in by ink, a pocket that shares a whole side
     with the lock, yet it is the lock's (its colour is the lock's shadow band's)."""
-    size = 128
     lit, shadow = (204, 128, 76), (112, 70, 42)
-    trunk_and_lit_child = np.array([[50, 10], [80, 10], [78, 60], [72, 118], [60, 60], [52, 50]])
-    body = raster(trunk_and_lit_child.astype(float), size)
-    thin = raster(np.array([[52, 40], [59, 40], [48, 112]], float), size)
-    canvas = np.empty((size * SS, size * SS, 3), np.float32)
-    canvas[:] = BG
-    canvas[body] = lit
-    canvas[body & ~np.roll(body, -6 * SS, axis=1)] = shadow  # the shadow band on the right
-    outline(canvas, body)
-    canvas[thin] = shadow
-    outline(canvas, thin)
-    head = np.zeros_like(body)
-    head[: 16 * SS] = True
-    canvas[head] = lit
-    canvas[16 * SS - 4 : 16 * SS + 4] = INK
-    t = extract_lock(finish(canvas, size), seed=(65, 35), root=(65, 16))
-    kept = truth(thin & ~body, size)
+    trunk_and_lit_child = [[50, 10], [80, 10], [78, 60], [72, 118], [60, 60], [52, 50]]
+    image, body, thin, head = draw_child_over_lock(
+        trunk_and_lit_child, [[52, 40], [59, 40], [48, 112]], lit, shadow, shade=shadow
+    )
+    t = extract_lock(image, seed=(65, 35), root=(65, 16))
+    kept = truth(thin & ~body, 128)
     assert (t.mask & kept).sum() >= 0.9 * kept.sum()
     assert t.children == 2
-    assert mask_iou(t.mask, truth((body | thin) & ~head, size)) >= 0.95
+    assert mask_iou(t.mask, truth((body | thin) & ~head, 128)) >= 0.95
 
 
 def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
@@ -253,26 +265,16 @@ def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
     into several regions joined by necks. It shares a whole side with the lock, across
     its inner contour, and touches nothing else but the background, in the lock's tone:
     it is the lock's. Claimed only as pockets, the lock lost it (a child of two)."""
-    size = 128
     lit = (204, 128, 76)
-    trunk_and_right_child = np.array([[50, 10], [80, 10], [82, 60], [90, 120], [66, 60], [52, 50]])
-    body = raster(trunk_and_right_child.astype(float), size)
-    wide = raster(np.array([[52, 34], [66, 34], [40, 122]], float), size)
-    canvas = np.empty((size * SS, size * SS, 3), np.float32)
-    canvas[:] = BG
-    canvas[body] = lit
-    outline(canvas, body)
-    canvas[wide] = lit
-    outline(canvas, wide)
-    head = np.zeros_like(body)
-    head[: 16 * SS] = True
-    canvas[head] = lit
-    canvas[16 * SS - 4 : 16 * SS + 4] = INK
-    t = extract_lock(finish(canvas, size), seed=(70, 30), root=(65, 16))
-    kept = truth(wide & ~body, size)
+    trunk_and_right_child = [[50, 10], [80, 10], [82, 60], [90, 120], [66, 60], [52, 50]]
+    image, body, wide, head = draw_child_over_lock(
+        trunk_and_right_child, [[52, 34], [66, 34], [40, 122]], lit, lit
+    )
+    t = extract_lock(image, seed=(70, 30), root=(65, 16))
+    kept = truth(wide & ~body, 128)
     assert (t.mask & kept).sum() >= 0.9 * kept.sum()
     assert t.children == 2
-    assert mask_iou(t.mask, truth((body | wide) & ~head, size)) >= 0.95
+    assert mask_iou(t.mask, truth((body | wide) & ~head, 128)) >= 0.95
     # The head, painted in the lock's tone and touching only it and the background, runs
     # off the frame: it is not a child.
     assert not t.mask[: 16 - 2].any()
