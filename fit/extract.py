@@ -452,7 +452,7 @@ def _is_lock_tone(colour: np.ndarray, lock: np.ndarray, lab: np.ndarray, paint: 
     return float(near.mean()) >= _LOCK_TONE_SHARE
 
 
-def _claim_tip_pockets(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
+def _claim_pockets_and_children(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
     """Give the lock the pockets and the children that hang off it.
 
     A thin tip that its two outline strokes pinch shut is a pocket whose border with the
@@ -758,7 +758,7 @@ def extract_lock(
             "frame's border), not on a lock"
         )
     big = _grow_through_necks(regions, label)
-    big = _claim_tip_pockets(big, regions, frame.rgb)
+    big = _claim_pockets_and_children(big, regions, frame.rgb)
     big = _claim_tip_strokes(big, regions, label)
     big = _settle_on_line_centre(big, regions, frame.rgb)
     lock = _downscale_mask(big, s, (h, w))

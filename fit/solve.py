@@ -190,9 +190,9 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     The shipped settings on the same drawings (`--size 512`): IoU min 0.971, `β` on 6,
     ratios on 9, `u` on 10. Fitted from the true keyframes with these stages, all four
     bars hold on all 15: at 512² the loss's minimum is at the truth, and starts chosen
-    early miss its basin. At 256² the same (every start to the end, one
-    more 256² stage) was no closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963): there
-    the lower loss is not the truer fit, so frames up to 256² get the shipped settings.
+    early miss its basin. At 256² the same (every start to the end, one more 256² stage)
+    was no closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963): there the lower loss
+    is not the truer fit, so frames up to 256² get the shipped settings.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
     if side <= DEFAULT_STAGES[-1].size:
@@ -252,8 +252,8 @@ class SolveSettings:
             is −0.1 to 0.1 px (the extraction puts a toon drawing's boundary ~0.1 px out).
         starts_through: how many stages every `(β, u)` start is solved through before the
             one of least loss goes on alone (None: all but the last; as many as there
-            are, or more: every start solved to the end, the least final loss kept). At 512²
-            that finds the truth's basin far more often; at 256² it does not
+            are, or more: every start solved to the end, the least final loss kept). At
+            512² that finds the truth's basin far more often; at 256² it does not
             (`thorough_settings`).
         batch: how the starts of a stage are solved: `"vmap"` batched in one solve,
             `"loop"` one after another (each stopping at its own tolerance), `"auto"`
@@ -851,9 +851,10 @@ def fit_frame(
     # that, the whole frame, at its own resolution (measured: on the 256² synthetic frames
     # the window, at ~270 px → 256, cost 0.006-0.016 IoU).
     crop = max(target.image_size) > WINDOW_ABOVE * max(s.size for s in settings.stages)
-    # The (β, u) starts go on through every stage but the last (told apart only at 256²);
-    # a warm start and its alternatives are told apart after the first stage (a sequence
-    # frame's: the 24-frame sequence took 72 s choosing later, 47 s choosing there).
+    # The (β, u) starts go on through every stage but the last (told apart only at 256²),
+    # or through as many as `starts_through` says; a warm start and its alternatives are
+    # told apart after the first stage (a sequence frame's: the 24-frame sequence took
+    # 72 s choosing later, 47 s choosing there).
     through = settings.starts_through or max(1, len(settings.stages) - 1)
     batched_stages = min(through, len(settings.stages)) if many else 1
     for k, stage in enumerate(settings.stages):
