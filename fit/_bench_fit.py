@@ -127,15 +127,12 @@ def _timed_fits(frames, settings) -> dict:
 
 
 def _recovery(settings: SolveSettings) -> dict:
-    import numpy as np
-
     from fit._toon import ToonRenderer
-    from fit.recovery import random_configuration, recover
+    from fit.recovery import bench_configurations, recover
 
-    rng = np.random.default_rng(2026)  # the same configurations as tests/fit/test_recovery.py
     renderer = ToonRenderer()
     try:
-        configs = [random_configuration(rng, 1 + k % 4) for k in range(RECOVERY_CONFIGURATIONS)]
+        configs = bench_configurations(256, RECOVERY_CONFIGURATIONS)  # as the tests' (first 8)
         runs = [recover(c, renderer, settings) for c in configs]
         ideal = [recover(c, renderer, settings, drawn=False) for c in configs]
     finally:

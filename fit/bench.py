@@ -49,7 +49,12 @@ def _sections() -> dict[str, Callable[[], dict]]:
 
         return bench_raster()
 
-    return {"model": model, "preview": preview, "raster": raster, "fit": fit}
+    def recovery():
+        from fit._bench_recovery import bench_recovery
+
+        return bench_recovery()
+
+    return {"model": model, "preview": preview, "raster": raster, "fit": fit, "recovery": recovery}
 
 
 def run_bench(section: str, json_file: str | None) -> dict:

@@ -28,8 +28,9 @@ outside the shape. The extraction takes the line's middle, half a line outside t
 silhouette, and where children part the line shuts the gap between them until it is two
 lines wide (measured before the fit modelled it: the split came out ~0.1 late in `u`).
 
-`python -m fit.recovery [--size N] [--bundles N] [--thorough]` draws, fits and scores the
-bench's bundles, one JSON line each, then how many meet each bar (`summary`).
+`python -m fit.recovery [--size N] [--bundles N] [--thorough] [--shift RAD]` draws, fits
+and scores the bench's bundles, one JSON line each, then how many meet each bar
+(`summary`); `hairfit bench recovery` runs it at 512² with `--thorough`, three draws.
 """
 
 from __future__ import annotations
@@ -286,6 +287,21 @@ def recover(
 
 U_TOLERANCE = 0.03
 RATIO_TOLERANCE = 0.05
+DRAW_SHIFTS = (0.0, 1e-4, -1e-4)
+"""Radians by which the starts' `β` are moved, one draw each (`with_starts_shifted`): the
+fits are chaotic in the float round-off, so a figure is a range over draws, not one fit."""
+
+
+def bench_configurations(size: int = 256, bundles: int = 20) -> list[Configuration]:
+    """The bench's and the tests' bundles (seed 2026, `q` cycling 1, 2, 3, 4)."""
+    rng = np.random.default_rng(2026)
+    return [random_configuration(rng, 1 + k % 4, size) for k in range(bundles)]
+
+
+def with_starts_shifted(settings, d_beta: float):
+    """`settings` with every multi-start's `β` moved by `d_beta` radians (a draw)."""
+    starts = tuple((beta + d_beta, u) for beta, u in settings.starts)
+    return dataclasses.replace(settings, starts=starts)
 
 
 def summary(runs: list[Recovery]) -> dict:
@@ -320,11 +336,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--thorough", action="store_true", help="fit with `fit.solve.thorough_settings`"
     )
+    parser.add_argument(
+        "--shift", type=float, default=0.0, help="move the starts' β by this (radians): a draw"
+    )
     args = parser.parse_args(argv)
     size = (args.size, args.size)
     settings = thorough_settings(size) if args.thorough else SolveSettings()
-    rng = np.random.default_rng(2026)  # the bench's and the tests' configurations
-    configs = [random_configuration(rng, 1 + k % 4, args.size) for k in range(args.bundles)]
+    settings = with_starts_shifted(settings, args.shift)
+    configs = bench_configurations(args.size, args.bundles)
     renderer = ToonRenderer()
     runs = []
     try:

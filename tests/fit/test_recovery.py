@@ -10,6 +10,8 @@ import pytest
 from fit.recovery import (
     BETA_TOLERANCE_DEG,
     IOU_BAR,
+    Recovery,
+    bench_configurations,
     beta_error_deg,
     inside_difference,
     random_configuration,
@@ -17,6 +19,7 @@ from fit.recovery import (
     recover,
     render,
     silhouette,
+    summary,
 )
 from fit.solve import SolveSettings, Stage
 
@@ -52,8 +55,7 @@ def renderer():
 
 @pytest.fixture(scope="module")
 def recoveries(renderer):
-    rng = np.random.default_rng(2026)
-    configs = [random_configuration(rng, 1 + k % 4, SIZE) for k in range(CONFIGURATIONS)]
+    configs = bench_configurations(SIZE, CONFIGURATIONS)
     return [recover(c, renderer, SolveSettings()) for c in configs]
 
 
@@ -125,8 +127,7 @@ def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
     from fit._toon import Mesh
     from model import mesh_faces
 
-    rng = np.random.default_rng(2026)
-    config = [random_configuration(rng, 1 + k % 4, SIZE) for k in range(2)][1]  # q 2, β −39°
+    config = bench_configurations(SIZE, 2)[1]  # q 2, β −39°
     mirror = Mesh(config.vertices() * np.float32([1, 1, -1]), mesh_faces(config.topology)[:, ::-1])
     drawing, region = render(config, renderer), silhouette(config, renderer)
     assert np.array_equal(renderer.silhouette([mirror], config.camera), region)
@@ -186,21 +187,26 @@ def test_recovered_split_axis_where_observable(recoveries):
     assert not far, far
 
 
+def made_recovery(children: int, **kw) -> Recovery:
+    """A recovery made by hand: the fields not given near the truth (`u` 0.5)."""
+    fields = dict(
+        iou=0.98, iou_truth=0.98, u_truth=0.5, u_fitted=0.5, ratio_error=0.01,
+        beta_truth_deg=20.0, beta_fitted_deg=22.0, beta_error_deg=2.0,
+        beta_observable=children > 1, seconds=1.0, loss=1e-3, iou_of_truth=0.97,
+        inside_difference=0.0,
+    )  # fmt: skip
+    return Recovery(children=children, **(fields | kw))
+
+
 def test_the_bench_reports_the_inside_of_split_bundles_only():
     """`hairfit bench fit`'s recovery figures: the inside over the split bundles (an unsplit
     one has no inner lines to tell)."""
     from fit._bench_fit import _errors
-    from fit.recovery import Recovery
 
-    def run(children, inside):
-        return Recovery(
-            children=children, iou=0.98, iou_truth=0.98, u_truth=0.5, u_fitted=0.52,
-            ratio_error=0.01, beta_truth_deg=20.0, beta_fitted_deg=22.0, beta_error_deg=2.0,
-            beta_observable=children > 1, seconds=1.0, loss=1e-3, iou_of_truth=0.97,
-            inside_difference=inside,
-        )  # fmt: skip
-
-    figures = _errors([run(1, 20.0), run(2, 8.0), run(3, 4.0), run(4, 2.0)])
+    runs = [
+        made_recovery(q, inside_difference=d) for q, d in [(1, 20.0), (2, 8.0), (3, 4.0), (4, 2.0)]
+    ]
+    figures = _errors(runs)
     assert figures["inside_difference_median"] == 4.0
     assert figures["inside_difference_max"] == 8.0
 
@@ -208,14 +214,11 @@ def test_the_bench_reports_the_inside_of_split_bundles_only():
 def test_the_summary_counts_each_bar_over_its_own_bundles():
     """`python -m fit.recovery`'s counts: the IoU over all, `u` and the ratios over the
     split, `β` over the split where it is observable."""
-    from fit.recovery import Recovery, summary
 
     def run(children, iou, du, ratio, beta, observable):
-        return Recovery(
-            children=children, iou=iou, iou_truth=iou, u_truth=0.5, u_fitted=0.5 + du,
-            ratio_error=ratio, beta_truth_deg=0.0, beta_fitted_deg=beta,
-            beta_error_deg=beta, beta_observable=observable, seconds=1.0, loss=0.0,
-            iou_of_truth=iou, inside_difference=0.0,
+        return made_recovery(
+            children, iou=iou, u_fitted=0.5 + du, ratio_error=ratio, beta_error_deg=beta,
+            beta_observable=observable,
         )  # fmt: skip
 
     runs = [
@@ -228,3 +231,33 @@ def test_the_summary_counts_each_bar_over_its_own_bundles():
         "bundles": 4, "iou_at_bar": 3, "iou_min": 0.96, "split": 3, "u_at_bar": 2,
         "ratios_at_bar": 2, "beta_observable": 2, "beta_at_bar": 1,
     }  # fmt: skip
+
+
+def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(monkeypatch):
+    """`hairfit bench recovery`: each draw fits every bundle at the bench's size with
+    `thorough_settings`, the starts' β moved by the draw's shift, and reports each bar's
+    count per draw (the fits are stood in for: one with a `u` off where a draw moved β)."""
+    import fit._bench_recovery as bench
+    from fit.solve import thorough_settings
+
+    shipped = thorough_settings((512, 512))
+    fitted = []
+
+    def recover(config, renderer, settings):
+        shift = settings.starts[0][0] - shipped.starts[0][0]
+        fitted.append((config.camera.image_size, settings.stages, settings.starts_through, shift))
+        q = config.topology.children
+        off = shift != 0.0 and q == 4  # the moved draws miss u on the four-child bundles
+        return made_recovery(q, u_fitted=0.5 + (0.05 if off else 0.01), seconds=float(q))
+
+    monkeypatch.setattr(bench, "recover", recover)
+    figures = bench.bench_recovery(size=512, bundles=8, shifts=(0.0, 1e-4, -1e-4))
+    assert len(fitted) == 24
+    assert {(size, stages, through) for size, stages, through, _ in fitted} == {
+        ((512, 512), shipped.stages, len(shipped.stages))
+    }
+    assert [round(shift, 6) for *_, shift in fitted[::8]] == [0.0, 1e-4, -1e-4]
+    assert figures["bundles"] == 8 and figures["split"] == 6 and figures["draws"] == 3
+    assert figures["u_at_bar"] == [6, 4, 4]
+    assert figures["u_error_max"] == [0.01, 0.05, 0.05]
+    assert figures["iou_at_bar"] == [8, 8, 8] and figures["seconds_median"] == [3.0] * 3
