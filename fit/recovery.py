@@ -194,6 +194,31 @@ class Recovery:
         return abs(self.u_fitted - self.u_truth)
 
 
+def extract_drawing(config: Configuration, drawing: np.ndarray):
+    """The lock taken out of its drawing (`fit.extract.Target`), as `hairfit extract` would
+    with a seed on the trunk near the root and the root given."""
+    from fit.extract import extract_lock
+
+    root_px = np.asarray(config.camera.matrix)[:2, 3]
+    inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
+    seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
+    return extract_lock(drawing, seed=tuple(seed_px), root=tuple(root_px))
+
+
+def iou_of_truth(config: Configuration, target, line) -> float:
+    """The drawn keyframe itself scored as a fit is: its silhouette closed by the line
+    model (`fit.solve.LineArt`) against the extraction `target` (`Recovery.iou_of_truth`)."""
+    from fit.loss import LossWeights
+    from fit.solve import hard_silhouette, make_data
+
+    truth = true_params(config)
+    data = make_data(
+        target, config.camera, max(target.image_size), truth, LossWeights(),
+        b_over_a=float(config.shape.b) / float(config.shape.a), line=line,
+    )  # fmt: skip
+    return mask_iou(hard_silhouette(config.topology, truth, data, line.shut), target.mask)
+
+
 def true_params(config: Configuration):
     """The solver's parameters (`fit.loss.FitParams`) of the configuration's own keyframe."""
     from fit.init import FirstGuess
@@ -220,7 +245,7 @@ def recover(
     where the loss's minimum near the truth lies, and whether the fit from the guess found
     its basin (`Recovery.loss`).
     """
-    from fit.extract import extract_lock, target_from_mask
+    from fit.extract import target_from_mask
     from fit.init import first_guess
     from fit.loss import decode
     from fit.solve import LineArt, fit_frame, fit_guess, hard_silhouette, make_data
@@ -234,12 +259,10 @@ def recover(
 
     truth_mask = silhouette(config, renderer)
     drawing = render(config, renderer)
-    root_px = np.asarray(config.camera.matrix)[:2, 3]
     if drawn:
-        inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
-        seed_px = np.asarray(config.camera.matrix)[:2, :3] @ inside + root_px
-        target = extract_lock(drawing, seed=tuple(seed_px), root=tuple(root_px))
+        target = extract_drawing(config, drawing)
     else:
+        root_px = np.asarray(config.camera.matrix)[:2, 3]
         target = target_from_mask(truth_mask, root=tuple(root_px))
     q = config.topology.children
     truth = true_params(config)
@@ -261,11 +284,6 @@ def recover(
     fitted_mask = hard_silhouette(topology, result.params, full)
     fitted = Configuration(topology, *decode(result.params, full), config.camera)
     difference = inside_difference(drawing, render(fitted, renderer), truth_mask)
-    truth_data = make_data(
-        target, config.camera, max(target.image_size), truth, settings.weights,
-        b_over_a=true_b_over_a, line=line,
-    )  # fmt: skip
-    truth_closed = hard_silhouette(config.topology, truth, truth_data, line.shut)
     beta = float(config.pose.beta)
     return Recovery(
         children=q,
@@ -280,7 +298,7 @@ def recover(
         beta_observable=beta_observable(config, renderer),
         seconds=result.seconds,
         loss=result.loss,
-        iou_of_truth=mask_iou(truth_closed, target.mask),
+        iou_of_truth=iou_of_truth(config, target, line),
         inside_difference=difference,
     )
 

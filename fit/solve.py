@@ -42,7 +42,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
 
-from fit.extract import Target, mask_iou
+from fit.extract import BOUNDARY_BIAS_PX, Target, mask_iou
 from fit.formats import Camera, Keyframe
 from fit.init import FirstGuess, order_tips, pixels_to_world
 from fit.loss import (
@@ -101,14 +101,23 @@ class LineArt:
         outside: the line lies outside the shape it outlines (a toon render's inverted
             hull: the extraction, taking the line's middle, gives the shape grown by half a
             line); False: centred on the shape's edge, as hand-drawn line art is read.
+        bias: how far outside the line's middle the extraction puts the boundary
+            (`fit.extract.BOUNDARY_BIAS_PX`), where a line is modelled. Unmodelled, every
+            child's outline came out that much fatter than the mesh could be, so the fit
+            shut the gaps between children too long: fitted from their true keyframes at
+            512², `fit.recovery`'s ten bundles of three and four children put the split
+            0.010 late on average (up to 0.028), with it 0.002 (up to 0.020).
     """
 
     width: float = 0.0
     outside: bool = False
+    bias: float = BOUNDARY_BIAS_PX
 
     def __post_init__(self):
         if not 0.0 <= self.width < math.inf:
             raise ValueError(f"LineArt.width must be ≥ 0 and finite, got {self.width!r}")
+        if not 0.0 <= self.bias < math.inf:
+            raise ValueError(f"LineArt.bias must be ≥ 0 and finite, got {self.bias!r}")
 
     @property
     def shut(self) -> float:
@@ -116,16 +125,21 @@ class LineArt:
         return 0.5 * self.width
 
     @property
+    def _bias(self) -> float:
+        return self.bias if self.width > 0 else 0.0
+
+    @property
     def grow(self) -> float:
         """How far the target's boundary lies outside the mesh's, plus the closing's radius."""
-        return self.width if self.outside else self.shut
+        return (self.width if self.outside else self.shut) + self._bias
 
     @property
     def hidden_gap(self) -> float:
         """How much narrower a gap between two parts looks in the target than it is: the
         line's middle, taken for the boundary, lies half a line inside the gap each side
-        when the line is drawn outside the shape (`fit.init.first_guess`)."""
-        return self.width if self.outside else 0.0
+        when the line is drawn outside the shape (`fit.init.first_guess`), and the
+        extraction's boundary `bias` beyond that."""
+        return (self.width if self.outside else 0.0) + 2 * self._bias
 
 
 SOFT_EDGE_LAYERS = 4

@@ -2,6 +2,7 @@
 fitted, give back their parameters (`fit/recovery.py`). At 256² with the shipped settings
 (at 128² a child is 1–3 px wide and the outline IoU says little)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,9 @@ from fit.recovery import (
     Recovery,
     bench_configurations,
     beta_error_deg,
+    extract_drawing,
     inside_difference,
+    iou_of_truth,
     random_configuration,
     ratio_error,
     recover,
@@ -21,7 +24,7 @@ from fit.recovery import (
     silhouette,
     summary,
 )
-from fit.solve import SolveSettings, Stage
+from fit.solve import LineArt, SolveSettings, Stage
 
 CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
@@ -51,6 +54,21 @@ def renderer():
     renderer = ToonRenderer()
     yield renderer
     renderer.release()
+
+
+def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer):
+    """`LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX`): CI's 8 keyframes, their silhouettes
+    closed by the line model, against the extraction of their drawings (no fit): IoU
+    median 0.970 with the bias left out, 0.983 with it, min 0.950 and 0.959."""
+    line = LineArt(renderer.style.outline_px, outside=True)
+    unbiased = dataclasses.replace(line, bias=0.0)
+    biased, plain = [], []
+    for config in bench_configurations(SIZE, CONFIGURATIONS):
+        target = extract_drawing(config, render(config, renderer))
+        biased.append(iou_of_truth(config, target, line))
+        plain.append(iou_of_truth(config, target, unbiased))
+    assert np.median(biased) >= np.median(plain) + 0.008, (np.round(biased, 4), np.round(plain, 4))
+    assert min(biased) > min(plain)
 
 
 @pytest.fixture(scope="module")
