@@ -37,17 +37,28 @@ BUNDLES = 20
 def bench_recovery(
     size: int = SIZE, bundles: int = BUNDLES, shifts: tuple[float, ...] = DRAW_SHIFTS
 ) -> dict:
+    import sys
+
+    from tqdm import tqdm
+
     from fit._toon import ToonRenderer
 
     settings = thorough_settings((size, size))
     configs = bench_configurations(size, bundles)
     renderer = ToonRenderer()
+    bar = tqdm(total=len(shifts) * len(configs), desc="recovery", unit="fit", file=sys.stderr)
+    draws = []
     try:
-        draws = [
-            [recover(c, renderer, with_starts_shifted(settings, shift)) for c in configs]
-            for shift in shifts
-        ]
+        for k, shift in enumerate(shifts):
+            shifted = with_starts_shifted(settings, shift)
+            runs = []
+            for config in configs:
+                runs.append(recover(config, renderer, shifted))
+                bar.set_postfix(draw=f"{k + 1}/{len(shifts)}", iou=f"{runs[-1].iou:.3f}")
+                bar.update()
+            draws.append(runs)
     finally:
+        bar.close()
         renderer.release()
     return draw_figures(draws, size)
 

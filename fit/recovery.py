@@ -28,9 +28,9 @@ outside the shape. The extraction takes the line's middle, half a line outside t
 silhouette, and where children part the line shuts the gap between them until it is two
 lines wide (measured before the fit modelled it: the split came out ~0.1 late in `u`).
 
-`python -m fit.recovery [--size N] [--bundles N] [--thorough] [--shift RAD]` draws, fits
-and scores the bench's bundles, one JSON line each, then how many meet each bar
-(`summary`); `hairfit bench recovery` runs it at 512² with `--thorough`, three draws.
+`python -m fit.recovery [--size N] [--bundles N] [--thorough] [--shift RAD] [--line-bias PX]`
+draws, fits and scores the bench's bundles, one JSON line each, then how many meet each
+bar (`summary`); `hairfit bench recovery` runs it at 512² with `--thorough`, three draws.
 """
 
 from __future__ import annotations
@@ -235,7 +235,12 @@ def true_params(config: Configuration):
 
 
 def recover(
-    config: Configuration, renderer, settings, drawn: bool = True, start: str = "guess"
+    config: Configuration,
+    renderer,
+    settings,
+    drawn: bool = True,
+    start: str = "guess",
+    line_bias: float = 0.0,
 ) -> Recovery:
     """Draw, extract, fit from the first guess (told the drawing's line), compare.
 
@@ -244,6 +249,7 @@ def recover(
     `start="truth"` fits from the keyframe itself (one start) instead of the first guess:
     where the loss's minimum near the truth lies, and whether the fit from the guess found
     its basin (`Recovery.loss`).
+    `line_bias`: the line model's `LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX` measured).
     """
     from fit.extract import target_from_mask
     from fit.init import first_guess
@@ -254,7 +260,7 @@ def recover(
         raise ValueError(f"start must be 'guess' or 'truth', got {start!r}")
 
     # The line as `render` draws it.
-    line = LineArt(renderer.style.outline_px, outside=True) if drawn else LineArt()
+    line = LineArt(renderer.style.outline_px, True, line_bias) if drawn else LineArt()
     settings = dataclasses.replace(settings, line=line)
 
     truth_mask = silhouette(config, renderer)
@@ -355,7 +361,13 @@ def main(argv: list[str] | None = None) -> None:
         "--thorough", action="store_true", help="fit with `fit.solve.thorough_settings`"
     )
     parser.add_argument(
-        "--shift", type=float, default=0.0, help="move the starts' β by this (radians): a draw"
+        "--shift",
+        type=float,
+        default=0.0,
+        help="move the starts' β by this (radians): a draw (a negative one: --shift=-1e-4)",
+    )
+    parser.add_argument(
+        "--line-bias", type=float, default=0.0, help="the line model's `LineArt.bias` (px)"
     )
     args = parser.parse_args(argv)
     size = (args.size, args.size)
@@ -366,7 +378,7 @@ def main(argv: list[str] | None = None) -> None:
     runs = []
     try:
         for k, config in enumerate(configs):
-            r = recover(config, renderer, settings)
+            r = recover(config, renderer, settings, line_bias=args.line_bias)
             runs.append(r)
             row = {"bundle": k, "children": r.children, "iou": round(r.iou, 4)}
             row |= {"u_error": round(r.u_error, 4), "ratio_error": round(r.ratio_error, 4)}

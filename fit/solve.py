@@ -42,7 +42,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
 
-from fit.extract import BOUNDARY_BIAS_PX, Target, mask_iou
+from fit.extract import Target, mask_iou
 from fit.formats import Camera, Keyframe
 from fit.init import FirstGuess, order_tips, pixels_to_world
 from fit.loss import (
@@ -101,17 +101,24 @@ class LineArt:
         outside: the line lies outside the shape it outlines (a toon render's inverted
             hull: the extraction, taking the line's middle, gives the shape grown by half a
             line); False: centred on the shape's edge, as hand-drawn line art is read.
-        bias: how far outside the line's middle the extraction puts the boundary
-            (`fit.extract.BOUNDARY_BIAS_PX`), where a line is modelled. Unmodelled, every
-            child's outline came out that much fatter than the mesh could be, so the fit
-            shut the gaps between children too long: fitted from their true keyframes at
-            512², `fit.recovery`'s ten bundles of three and four children put the split
-            0.010 late on average (up to 0.028), with it 0.002 (up to 0.020).
+        bias: how far outside the line's middle the extraction puts the boundary, where a
+            line is modelled: the mesh is grown by as much more. The extraction's is
+            `fit.extract.BOUNDARY_BIAS_PX` (0.1 px); 0 (the default) leaves it out.
+            Modelled, the fits match the drawings' outlines closer, and from their true
+            keyframes at 512² `fit.recovery`'s three- and four-child bundles put the split
+            0.002 late on average instead of 0.010 (up to 0.020 instead of 0.028); but
+            over three draws of the 20 fitted from their first guesses (`u` within 0.03
+            of 15 split; ratios within 0.05; `β` within 10° of 13) it reached `u` on 13,
+            10, 11 at 512² with `--thorough` (9-11 without), ratios on 14, 13, 13 (14 each),
+            `β` on 13, 12, 13 (13 each), and at 256² with the shipped settings `u` on 4, 6,
+            4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each), IoU
+            min 0.963-0.967 (0.952-0.964). So it stays out until the rest of the fit, whose
+            other sub-pixel allowances were settled without it, is settled with it.
     """
 
     width: float = 0.0
     outside: bool = False
-    bias: float = BOUNDARY_BIAS_PX
+    bias: float = 0.0
 
     def __post_init__(self):
         if not 0.0 <= self.width < math.inf:
@@ -197,14 +204,14 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     `THOROUGH_MAX_SIZE`), and every `(β, u)` start solved to the end, the least final
     loss kept (`SolveSettings.starts_through`). `kw`: other `SolveSettings` fields.
 
-    On `fit.recovery`'s 20 bundles drawn at 512² (`python -m fit.recovery --size 512
-    --thorough`, 10 min): outline IoU ≥ 0.97 on all 20 (min 0.984); of the 15 split, `β`
-    within 10° on all 13 observable (median 1.1°), ratios within 0.05 on 14, `|Δu|`
-    within 0.03 on 11; a split bundle's fit 12-63 s (median 30 s, compiles included).
-    The shipped settings on the same drawings (`--size 512`): IoU min 0.971, `β` on 6,
-    ratios on 9, `u` on 10. Fitted from the true keyframes with these stages, all four
-    bars hold on all 15: at 512² the loss's minimum is at the truth, and starts chosen
-    early miss its basin. At 256² the same (every start to the end, one more 256² stage)
+    On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
+    ±1e-4 rad, 10 min each: `hairfit bench recovery`'s fits): outline IoU ≥ 0.97 on all 20
+    (min 0.984-0.985); of the 15 split, `|Δu|` within 0.03 on 11, 10, 9, ratios within
+    0.05 on 14 each, `β` within 10° on all 13 observable each; a split bundle's fit median
+    ~30 s, compiles included. The shipped settings on the same drawings (`python -m
+    fit.recovery --size 512`, one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on 10.
+    Fitted from the true keyframes with these stages, all four bars hold on all 15: at
+    512² the loss's minimum is near the truth, and what is left is reaching its basin. At 256² the same (every start to the end, one more 256² stage)
     was no closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963): there the lower loss
     is not the truer fit, so frames up to 256² get the shipped settings.
     """

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from fit.extract import BOUNDARY_BIAS_PX
 from fit.recovery import (
     BETA_TOLERANCE_DEG,
     IOU_BAR,
@@ -57,18 +58,20 @@ def renderer():
 
 
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer):
-    """`LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX`): CI's 8 keyframes, their silhouettes
-    closed by the line model, against the extraction of their drawings (no fit): IoU
-    median 0.970 with the bias left out, 0.983 with it, min 0.950 and 0.959."""
-    line = LineArt(renderer.style.outline_px, outside=True)
-    unbiased = dataclasses.replace(line, bias=0.0)
-    biased, plain = [], []
+    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, opt-in): CI's 8 keyframes, their
+    silhouettes closed by the line model, against the extraction of their drawings (no
+    fit): IoU median 0.970 with the bias left out, 0.983 with it, min 0.950 and 0.959."""
+    plain = LineArt(renderer.style.outline_px, outside=True)
+    line = dataclasses.replace(plain, bias=BOUNDARY_BIAS_PX)
+    biased, unbiased = [], []
     for config in bench_configurations(SIZE, CONFIGURATIONS):
         target = extract_drawing(config, render(config, renderer))
         biased.append(iou_of_truth(config, target, line))
-        plain.append(iou_of_truth(config, target, unbiased))
-    assert np.median(biased) >= np.median(plain) + 0.008, (np.round(biased, 4), np.round(plain, 4))
-    assert min(biased) > min(plain)
+        unbiased.append(iou_of_truth(config, target, plain))
+    assert np.median(biased) >= np.median(unbiased) + 0.008, (
+        np.round(biased, 4), np.round(unbiased, 4),
+    )  # fmt: skip
+    assert min(biased) > min(unbiased)
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +93,10 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
     each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and
-    0.988 on CI's two; 0.974 and 0.976 while the closing of the line art in the reported
-    IoU was ~0.1 px thin, `fit.solve.closed_silhouette`). With children they score
-    0.950-0.987 on CI's six: the line hides the start of the gaps (`NOT_YET`)."""
+    0.988 on CI's two, 0.994 with `LineArt.bias`; 0.974 and 0.976 while the closing of the
+    line art in the reported IoU was ~0.1 px thin, `fit.solve.closed_silhouette`). With
+    children they score 0.950-0.987 on CI's six: the line hides the start of the gaps
+    (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 

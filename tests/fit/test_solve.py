@@ -113,16 +113,16 @@ def test_a_lock_in_a_large_frame_is_fitted_in_a_window_around_it():
 def test_line_art_widths():
     from fit.solve import LineArt
 
-    assert (LineArt().grow, LineArt().shut, LineArt().hidden_gap) == (0.0, 0.0, 0.0)
-    centred, outside = LineArt(2.0, bias=0.0), LineArt(2.0, outside=True, bias=0.0)
-    assert (centred.grow, centred.shut, centred.hidden_gap) == (1.0, 1.0, 0.0)
-    assert (outside.grow, outside.shut, outside.hidden_gap) == (2.0, 1.0, 2.0)
-    # The extraction's boundary lies `bias` beyond the line's middle: the mesh is grown
-    # by as much more, the closing unchanged, and gaps look narrower by it on each side.
+    assert (LineArt().grow, LineArt().shut) == (0.0, 0.0)
+    assert (LineArt(2.0).grow, LineArt(2.0).shut) == (1.0, 1.0)  # centred on the edge
+    assert (LineArt(2.0, outside=True).grow, LineArt(2.0, outside=True).shut) == (2.0, 1.0)
+    assert (LineArt(2.0).hidden_gap, LineArt(2.0, outside=True).hidden_gap) == (0.0, 2.0)
+    # The extraction's boundary `bias` beyond the line's middle (opt-in): the mesh is grown
+    # by as much more, the closing unchanged, and each gap looks narrower by it each side.
     biased = LineArt(2.0, outside=True, bias=0.1)
     assert biased.grow == pytest.approx(2.1) and biased.shut == 1.0
     assert biased.hidden_gap == pytest.approx(2.2)
-    assert LineArt().bias > 0 and LineArt().grow == 0.0  # no line, nothing to bias
+    assert LineArt(bias=0.1).grow == 0.0  # no line modelled, nothing to bias
     with pytest.raises(ValueError, match="width"):
         LineArt(-1.0)
     with pytest.raises(ValueError, match="bias"):
@@ -143,7 +143,7 @@ def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
     cam = frame_camera(target.image_size, target.root)
     params = encode(first_guess(target, cam, children=2))
     plain = make_data(target, cam, 64, params, LossWeights())
-    lined = make_data(target, cam, 64, params, LossWeights(), line=LineArt(3.0, bias=0.0))
+    lined = make_data(target, cam, 64, params, LossWeights(), line=LineArt(3.0))
     assert plain.grow == 0.0 and lined.grow == 1.5
     gap = np.asarray(plain.mask)[30:50, 31:33]
     assert gap.max() == 0.0 and np.asarray(lined.mask)[30:50, 31:33].min() == 1.0
@@ -151,9 +151,7 @@ def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
     # 1.5 px round the outer outline (~145 px), and the gap's 72 px: ~290 (thresholding
     # the distance at pixel centres grew it by whole pixels: ~215)
     assert 270 < grown < 310, grown
-    half = make_data(
-        target, cam, 32, params, LossWeights(), line=LineArt(3.0, outside=True, bias=0.0)
-    )
+    half = make_data(target, cam, 32, params, LossWeights(), line=LineArt(3.0, outside=True))
     assert half.grow == pytest.approx(1.5)  # 3 px at the frame's size, at half the size
 
 
@@ -194,9 +192,7 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     guess = first_guess(target, cam, children=entry["k"])
     params = encode(guess)
     h, w = target.image_size
-    data = make_data(
-        target, cam, max(h, w), params, LossWeights(), line=LineArt(2.0, True, bias=0.0)
-    )
+    data = make_data(target, cam, max(h, w), params, LossWeights(), line=LineArt(2.0, True))
     closed = hard_silhouette(guess.topology, params, data, shut=1.0)
 
     xy = 4 * _projected(guess.topology, params, data)
