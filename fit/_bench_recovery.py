@@ -19,6 +19,7 @@ About 10 minutes a draw on the 2-core CPU. CI checks the same code at 256²
 from __future__ import annotations
 
 import statistics
+import sys
 
 from fit.recovery import (
     DRAW_SHIFTS,
@@ -37,8 +38,6 @@ BUNDLES = 20
 def bench_recovery(
     size: int = SIZE, bundles: int = BUNDLES, shifts: tuple[float, ...] = DRAW_SHIFTS
 ) -> dict:
-    import sys
-
     from tqdm import tqdm
 
     from fit._toon import ToonRenderer

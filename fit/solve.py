@@ -109,11 +109,12 @@ class LineArt:
             0.002 late on average instead of 0.010 (up to 0.020 instead of 0.028); but
             over three draws of the 20 fitted from their first guesses (`u` within 0.03
             of 15 split; ratios within 0.05; `β` within 10° of 13) it reached `u` on 13,
-            10, 11 at 512² with `--thorough` (9-11 without), ratios on 14, 13, 13 (14 each),
-            `β` on 13, 12, 13 (13 each), and at 256² with the shipped settings `u` on 4, 6,
-            4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each), IoU
-            min 0.963-0.967 (0.952-0.964). So it stays out until the rest of the fit, whose
-            other sub-pixel allowances were settled without it, is settled with it.
+            10, 11 at 512² with `--thorough` (11, 10, 9 without), ratios on 14, 13, 13
+            (14 each), `β` on 13, 12, 13 (13 each), and at 256² with the shipped settings
+            `u` on 4, 6, 4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6
+            (8 each), IoU min 0.963-0.967 (0.952-0.964). So it stays out until the rest of
+            the fit, whose other sub-pixel allowances were settled without it, is settled
+            with it.
     """
 
     width: float = 0.0
