@@ -2,7 +2,6 @@
 fitted, give back their parameters (`fit/recovery.py`). At 256² with the shipped settings
 (at 128² a child is 1–3 px wide and the outline IoU says little)."""
 
-import dataclasses
 import math
 
 import numpy as np
@@ -57,23 +56,6 @@ def renderer():
     renderer.release()
 
 
-def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer):
-    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, opt-in): CI's 8 keyframes, their
-    silhouettes closed by the line model, against the extraction of their drawings (no
-    fit): IoU median 0.970 with the bias left out, 0.983 with it, min 0.950 and 0.959."""
-    plain = LineArt(renderer.style.outline_px, outside=True)
-    line = dataclasses.replace(plain, bias=BOUNDARY_BIAS_PX)
-    biased, unbiased = [], []
-    for config in bench_configurations(SIZE, CONFIGURATIONS):
-        target = extract_drawing(config, render(config, renderer))
-        biased.append(iou_of_truth(config, target, line))
-        unbiased.append(iou_of_truth(config, target, plain))
-    assert np.median(biased) >= np.median(unbiased) + 0.008, (
-        np.round(biased, 4), np.round(unbiased, 4),
-    )  # fmt: skip
-    assert min(biased) > min(unbiased)
-
-
 @pytest.fixture(scope="module")
 def recoveries(renderer):
     configs = bench_configurations(SIZE, CONFIGURATIONS)
@@ -88,6 +70,23 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
     min 0.925 on CI's 8 (SoftRas' product, ~0.18 px fat, gave 0.953 and 0.915)."""
     truth = [r.iou_truth for r in recoveries]
     assert np.median(truth) >= 0.96 and min(truth) >= 0.90, np.round(truth, 3)
+
+
+def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
+    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, opt-in): CI's 8 keyframes, their
+    silhouettes closed by the line model, against the extraction of their drawings (no
+    fit): IoU median 0.970 with the bias left out (`Recovery.iou_of_truth`, as the
+    recovery runs), 0.983 with it, min 0.950 and 0.959."""
+    line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
+    unbiased = [r.iou_of_truth for r in recoveries]
+    biased = []
+    for config in bench_configurations(SIZE, CONFIGURATIONS):
+        target = extract_drawing(config, render(config, renderer))
+        biased.append(iou_of_truth(config, target, line))
+    assert np.median(biased) >= np.median(unbiased) + 0.008, (
+        np.round(biased, 4), np.round(unbiased, 4),
+    )  # fmt: skip
+    assert min(biased) > min(unbiased)
 
 
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
