@@ -212,9 +212,10 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     ~30 s, compiles included. The shipped settings on the same drawings (`python -m
     fit.recovery --size 512`, one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on 10.
     Fitted from the true keyframes with these stages, all four bars hold on all 15: at
-    512² the loss's minimum is near the truth, and what is left is reaching its basin. At 256² the same (every start to the end, one more 256² stage)
-    was no closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963): there the lower loss
-    is not the truer fit, so frames up to 256² get the shipped settings.
+    512² the loss's minimum is near the truth, and what is left is reaching its basin.
+    At 256² the same (every start to the end, one more 256² stage) was no closer (`u` on
+    4, ratios on 5, `β` on 9, IoU min 0.963): there the lower loss is not the truer fit,
+    so frames up to 256² get the shipped settings.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
     if side <= DEFAULT_STAGES[-1].size:
