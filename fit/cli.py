@@ -157,8 +157,9 @@ def fit(
     thorough: bool = typer.Option(
         False,
         "--thorough",
-        help="frames above 256 px: two more stages at the frame's resolution (up to 512 px) "
-        "and every start of the first frame solved to the end (slower, closer)",
+        help="frames above 256 px: two more stages at the frame's resolution (up to 512 px), "
+        "two more starts, each solved to the end on the first frame, straighter child "
+        "offsets, the extraction's boundary bias modelled (slower, closer)",
     ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:

@@ -75,8 +75,8 @@ on average (frame pixels): the boundary is placed on a grid twice as fine and av
 back with half-covered pixels counted in. Measured on `fit.recovery`'s 20 toon drawings:
 their keyframes' closed silhouettes (`fit.solve.LineArt`) against the extraction reach
 IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and 0.9919 with
-0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`, opt-in:
-see there why)."""
+0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
+by `fit.solve.thorough_settings`, left out by the shipped settings; see there why)."""
 
 # PIL's own decompression-bomb guard, at the same cap (it raises above twice the value).
 Image.MAX_IMAGE_PIXELS = MAX_SIDE * MAX_SIDE

@@ -240,7 +240,7 @@ def recover(
     settings,
     drawn: bool = True,
     start: str = "guess",
-    line_bias: float = 0.0,
+    line_bias: float | None = None,
 ) -> Recovery:
     """Draw, extract, fit from the first guess (told the drawing's line), compare.
 
@@ -249,7 +249,8 @@ def recover(
     `start="truth"` fits from the keyframe itself (one start) instead of the first guess:
     where the loss's minimum near the truth lies, and whether the fit from the guess found
     its basin (`Recovery.loss`).
-    `line_bias`: the line model's `LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX` measured).
+    `line_bias`: the line model's `LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX` measured;
+    None: `settings.line`'s, which `fit.solve.thorough_settings` sets).
     """
     from fit.extract import target_from_mask
     from fit.init import first_guess
@@ -260,7 +261,8 @@ def recover(
         raise ValueError(f"start must be 'guess' or 'truth', got {start!r}")
 
     # The line as `render` draws it.
-    line = LineArt(renderer.style.outline_px, True, line_bias) if drawn else LineArt()
+    bias = settings.line.bias if line_bias is None else line_bias
+    line = LineArt(renderer.style.outline_px, True, bias) if drawn else LineArt()
     settings = dataclasses.replace(settings, line=line)
 
     truth_mask = silhouette(config, renderer)
@@ -367,7 +369,10 @@ def main(argv: list[str] | None = None) -> None:
         help="move the starts' β by this (radians): a draw (a negative one: --shift=-1e-4)",
     )
     parser.add_argument(
-        "--line-bias", type=float, default=0.0, help="the line model's `LineArt.bias` (px)"
+        "--line-bias",
+        type=float,
+        default=None,
+        help="the line model's `LineArt.bias` (px; default: the settings', 0.1 with --thorough)",
     )
     args = parser.parse_args(argv)
     size = (args.size, args.size)

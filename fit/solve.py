@@ -42,7 +42,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
 
-from fit.extract import Target, mask_iou
+from fit.extract import BOUNDARY_BIAS_PX, Target, mask_iou
 from fit.formats import Camera, Keyframe
 from fit.init import FirstGuess, order_tips, pixels_to_world
 from fit.loss import (
@@ -103,18 +103,20 @@ class LineArt:
             line); False: centred on the shape's edge, as hand-drawn line art is read.
         bias: how far outside the line's middle the extraction puts the boundary, where a
             line is modelled: the mesh is grown by as much more. The extraction's is
-            `fit.extract.BOUNDARY_BIAS_PX` (0.1 px); 0 (the default) leaves it out.
-            Modelled, the fits match the drawings' outlines closer, and from their true
-            keyframes at 512² `fit.recovery`'s three- and four-child bundles put the split
-            0.002 late on average instead of 0.010 (up to 0.020 instead of 0.028); but
-            over three draws of the 20 fitted from their first guesses (`u` within 0.03
-            of 15 split; ratios within 0.05; `β` within 10° of 13) it reached `u` on 13,
-            10, 11 at 512² with `--thorough` (11, 10, 9 without), ratios on 14, 13, 13
-            (14 each), `β` on 13, 12, 13 (13 each), and at 256² with the shipped settings
-            `u` on 4, 6, 4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6
-            (8 each), IoU min 0.963-0.967 (0.952-0.964). So it stays out until the rest of
-            the fit, whose other sub-pixel allowances were settled without it, is settled
-            with it.
+            `fit.extract.BOUNDARY_BIAS_PX` (0.1 px); 0 (the default) leaves it out, and
+            `thorough_settings` puts it in. Modelled, the fits match the drawings' outlines
+            closer, and from their true keyframes at 512² `fit.recovery`'s three- and
+            four-child bundles put the split 0.002 late on average instead of 0.010 (up to
+            0.020 instead of 0.028). On its own it did not bring the fits from the first
+            guess closer (three draws of the 20; `u` within 0.03 of 15 split, ratios within
+            0.05, `β` within 10° of 13): `u` on 13, 10, 11 at 512² with `--thorough` as it
+            was then (11, 10, 9 without), ratios on 14, 13, 13 (14 each), `β` on 13, 12, 13
+            (13 each); at 256² with the shipped settings `u` on 4, 6, 4 (8, 6, 7 without),
+            ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each), IoU min 0.963-0.967
+            (0.952-0.964). With the offsets held straighter and two more starts as well
+            (`thorough_settings`) every bar but one bundle's ratios is met at 512²; at 256²
+            it stays out, as the rest of the shipped fit's sub-pixel allowances were
+            settled without it.
     """
 
     width: float = 0.0
@@ -199,22 +201,44 @@ THOROUGH_MAX_SIZE = 512
 """The finest stage of `thorough_settings`: the frame's longer side up to this."""
 
 
+THOROUGH_STARTS_MORE = ((0.75, 0.0), (0.75, -0.15))
+"""`(Δβ, Δu)` starts that `thorough_settings` adds to the shipped five: `β` up to 43°."""
+THOROUGH_SMOOTH = 2.0
+"""`LossWeights.smooth` of `thorough_settings` (the shipped 0.5). At 0.5 the 512² fits that
+missed `u` carried 2.7-3.4 times the prior terms of the fits from the truth (bundles 6 and
+19 of `fit.recovery`: bent offsets among them); at 2 `u` came within 0.03 on 15, 15, 14 of
+the 15 split over three draws, from 13, 10, 11 (`thorough_settings`). Bundle 3, whose
+ratios stay off, at 2, 3 and 4: 0.047, 0.044, 0.046 (one draw each)."""
+
+
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     """Settings that trade time for accuracy on frames above the stages' 256²
     (`hairfit fit --thorough`): two more stages at the frame's own resolution (up to
-    `THOROUGH_MAX_SIZE`), and every `(β, u)` start solved to the end, the least final
-    loss kept (`SolveSettings.starts_through`). `kw`: other `SolveSettings` fields.
+    `THOROUGH_MAX_SIZE`), every `(β, u)` start solved to the end, the least final loss kept
+    (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
+    offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
+    modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
+    `SolveSettings` fields (a `line` given keeps its width and placement).
 
     On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
-    ±1e-4 rad, 10 min each: `hairfit bench recovery`'s fits): outline IoU ≥ 0.97 on all 20
-    (min 0.984-0.985); of the 15 split, `|Δu|` within 0.03 on 11, 10, 9, ratios within
-    0.05 on 14 each, `β` within 10° on all 13 observable each; a split bundle's fit median
-    ~30 s, compiles included. The shipped settings on the same drawings (`python -m
-    fit.recovery --size 512`, one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on 10.
-    Fitted from the true keyframes with these stages, all four bars hold on all 15: at
-    512² the loss's minimum is near the truth, and what is left is reaching its basin.
-    At 256² the same (every start to the end, one more 256² stage) was no closer (`u` on
-    4, ratios on 5, `β` on 9, IoU min 0.963): there the lower loss is not the truer fit,
+    ±1e-4 rad, 11 min each: `hairfit bench recovery`'s fits): outline IoU ≥ 0.97 on all 20
+    (min 0.9847-0.9858); of the 15 split, `|Δu|` within 0.03 on all 15 in each draw (max
+    0.028-0.029, bundle 10), `β` within 10° on all 13 observable (max 2.8-4.0°), the ratios
+    within 0.05 on 15, 14, 14 (bundle 3, four children, 0.047, 0.050, 0.051 off: fitted
+    from its true keyframe it ends 0.038 off at a higher loss, so the loss's own minimum
+    lies there); a split bundle's fit median 40 s, compiles included. What each part gave,
+    three draws each: the two stages at 512² and every start solved through (the shipped
+    five starts, smoothness 0.5, no bias): `u` on 11, 10, 9 of 15, ratios on 14 each, `β`
+    on 13 each, IoU min 0.984-0.985; the bias added: `u` on 13, 10, 11, ratios on 14, 13,
+    13, `β` on 13, 12, 13 (on bundles 3 and 11 the loss was lower off the truth than at
+    it); the smoothness at 2 as well: `u` on 15, 15, 14, ratios on 15, 14, 13, `β` on 13,
+    13, 12, the misses but bundle 3's ratios all bundle 1's (two children, `β` −39°) in the
+    −1e-4 draw, in a worse basin (`u` 0.14 off, `β` 32°, loss 0.00195 against 0.00104 from
+    the truth). In the first three stages `β` and `u` barely move from their starts, so the
+    start nearest the truth decides; both added starts reach its basin there. The shipped settings on the
+    same drawings (one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on 10. At 256² the
+    stages and starts (every start to the end, one more 256² stage) were no closer (`u` on
+    4, ratios on 5, `β` on 9, IoU min 0.963) and the bias alone farther (`LineArt.bias`),
     so frames up to 256² get the shipped settings.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
@@ -226,7 +250,12 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
         Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[1].steps),
         Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[-1].steps),
     )
-    return SolveSettings(stages=stages, starts_through=len(stages), **kw)
+    line = dataclasses.replace(kw.pop("line", LineArt()), bias=BOUNDARY_BIAS_PX)
+    defaults = dict(
+        starts=SolveSettings.starts + THOROUGH_STARTS_MORE,
+        weights=LossWeights(smooth=THOROUGH_SMOOTH),
+    )
+    return SolveSettings(stages=stages, starts_through=len(stages), line=line, **(defaults | kw))
 
 
 def stage_edge_px(stage: Stage, settings: SolveSettings) -> float:

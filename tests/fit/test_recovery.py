@@ -73,9 +73,9 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 
 
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
-    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, opt-in): CI's 8 keyframes, their
-    silhouettes closed by the line model, against the extraction of their drawings (no
-    fit): IoU median 0.970 with the bias left out (`Recovery.iou_of_truth`, as the
+    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
+    CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
+    their drawings (no fit): IoU median 0.970 with the bias left out (`Recovery.iou_of_truth`, as the
     recovery runs), 0.983 with it, min 0.950 and 0.959."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
@@ -138,6 +138,32 @@ def test_a_fit_from_the_truth_starts_at_the_keyframe(renderer):
     assert np.isfinite(r.loss) and r.loss > 0
     # Its toon render is the drawing, but for the parameters' float round-off.
     assert r.inside_difference < 1.0, r.inside_difference
+
+
+def test_the_recovery_models_the_bias_the_settings_give_unless_told(renderer, monkeypatch):
+    """`recover` fits with the drawing's line (the toon's width, outside the shape) and the
+    settings' `LineArt.bias` (`thorough_settings`' 0.1), or `line_bias` where given."""
+    import fit.solve as solve
+    from fit.solve import thorough_settings
+
+    class Fitted(Exception):
+        pass
+
+    def fit_guess(target, camera, guess, settings):
+        raise Fitted(settings.line)
+
+    monkeypatch.setattr(solve, "fit_guess", fit_guess)
+    config = bench_configurations(SIZE, 1)[0]
+    cases = [
+        (SolveSettings(), None, 0.0),
+        (thorough_settings((512, 512)), None, BOUNDARY_BIAS_PX),
+        (thorough_settings((512, 512)), 0.0, 0.0),
+        (SolveSettings(), 0.05, 0.05),
+    ]
+    for settings, told, bias in cases:
+        with pytest.raises(Fitted) as fitted:
+            recover(config, renderer, settings, line_bias=told)
+        assert fitted.value.args[0] == LineArt(renderer.style.outline_px, True, bias)
 
 
 def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):

@@ -117,7 +117,7 @@ def test_line_art_widths():
     assert (LineArt(2.0).grow, LineArt(2.0).shut) == (1.0, 1.0)  # centred on the edge
     assert (LineArt(2.0, outside=True).grow, LineArt(2.0, outside=True).shut) == (2.0, 1.0)
     assert (LineArt(2.0).hidden_gap, LineArt(2.0, outside=True).hidden_gap) == (0.0, 2.0)
-    # The extraction's boundary `bias` beyond the line's middle (opt-in): the mesh is grown
+    # The extraction's boundary `bias` beyond the line's middle (off by default): the mesh is grown
     # by as much more, the closing unchanged, and each gap looks narrower by it each side.
     biased = LineArt(2.0, outside=True, bias=0.1)
     assert biased.grow == pytest.approx(2.1) and biased.shut == 1.0
@@ -251,6 +251,26 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
         assert settings.starts_through == len(settings.stages) and settings.solver == "lm"
     with pytest.raises(ValueError, match="starts_through"):
         SolveSettings(starts_through=0)
+
+
+def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
+    """Above 256² the shipped starts and two more, `LossWeights.smooth` raised, and the
+    extraction's boundary bias in the line model; a line given keeps its width and
+    placement, and a field given overrides the thorough default."""
+    from fit.extract import BOUNDARY_BIAS_PX
+    from fit.loss import LossWeights
+    from fit.solve import THOROUGH_SMOOTH, THOROUGH_STARTS_MORE, LineArt, thorough_settings
+
+    settings = thorough_settings((512, 512), line=LineArt(2.0, outside=True))
+    assert settings.starts == SolveSettings.starts + THOROUGH_STARTS_MORE
+    assert len(set(settings.starts)) == len(settings.starts)
+    assert settings.weights == LossWeights(smooth=THOROUGH_SMOOTH) != LossWeights()
+    assert settings.line == LineArt(2.0, outside=True, bias=BOUNDARY_BIAS_PX)
+    assert thorough_settings((512, 512)).line == LineArt(bias=BOUNDARY_BIAS_PX)
+    assert thorough_settings((512, 512)).line.grow == 0.0  # no line: no bias either
+    mine = LossWeights(smooth=0.25)
+    assert thorough_settings((512, 512), weights=mine, starts=((0.0, 0.0),)).weights == mine
+    assert thorough_settings((512, 512), starts=((0.0, 0.0),)).starts == ((0.0, 0.0),)
 
 
 def test_starts_through_is_how_many_stages_every_start_is_solved_through(monkeypatch):
