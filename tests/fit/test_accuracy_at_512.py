@@ -1,10 +1,11 @@
-"""Accuracy item 1 (issue 5) at the size where the bars are met: bundles drawn by OpenGL at
-512², extracted and fitted with `fit.solve.thorough_settings` (`hairfit fit --thorough`),
-one per children count. `hairfit bench recovery` fits all 20 of the bench, three draws; at
-256² with the shipped settings the bars are not met (`test_recovery.py`, `NOT_YET`).
+"""Accuracy item 1 (issue 5) at 512², where the bench meets every bar but one bundle's
+ratios: bundles drawn by OpenGL, extracted and fitted with `fit.solve.thorough_settings`
+(`hairfit fit --thorough`), two of the bench's. `hairfit bench recovery` fits all 20,
+three draws; at 256² with the shipped settings the bars are not met (`test_recovery.py`,
+`NOT_YET`).
 
 A file of its own, named to be collected first: the two pytest workers (`--dist loadfile`)
-take files in order, so the longest (four 512² fits, ~4 min) starts first and the rest of
+take files in order, so the longest (two 512² fits, ~2 min) starts first and the rest of
 the suite fills the other worker."""
 
 import pytest
@@ -20,13 +21,14 @@ from fit.recovery import (
 from fit.solve import thorough_settings
 
 SIZE = 512
-BUNDLES = (0, 1, 2, 7)
-"""One each of q = 1, 2, 3, 4 (`bench_configurations`): the bench's first of each but the
-four-child 7 for 3, whose ratios come out 0.047-0.051 off over the bench's three draws (the
-one bar the bench misses; the loss's own minimum is there, not a basin missed: fitted from
+BUNDLES = (1, 7)
+"""Two and four children, `β` observable in both, so every bar applies (the bench's 20 have
+the rest; four here, one per children count, took the two-worker pytest run from 8 to 12
+min on the 2-core CPU). Not bundle 3 for four: its ratios come out 0.047-0.051 off over the
+bench's three draws (the one bar the bench misses, and the loss's own minimum: fitted from
 the truth they end 0.038 off at a higher loss), too near the bar for a check on another
-machine's round-off. In the three draws these four are within 0.011 of `u`, 0.032 of the
-ratios, 3.1° of `β`, at IoU ≥ 0.9847."""
+machine's round-off. In the three draws 1 and 7 are within 0.011 of `u`, 0.032 of the
+ratios, 1.3° of `β`, at IoU ≥ 0.989."""
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +44,9 @@ def recoveries():
         renderer.release()
 
 
-def test_every_children_count_is_fitted(recoveries):
-    assert sorted(r.children for r in recoveries.values()) == [1, 2, 3, 4]
-    assert sum(r.beta_observable for r in recoveries.values()) >= 2
+def test_the_bundles_are_split_with_their_split_axis_observable(recoveries):
+    assert sorted(r.children for r in recoveries.values()) == [2, 4]
+    assert all(r.beta_observable for r in recoveries.values())
 
 
 def test_recovered_outlines_match_the_drawings(recoveries):

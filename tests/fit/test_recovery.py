@@ -75,8 +75,8 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
     """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
     CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
-    their drawings (no fit): IoU median 0.970 with the bias left out (`Recovery.iou_of_truth`, as the
-    recovery runs), 0.983 with it, min 0.950 and 0.959."""
+    their drawings (no fit): IoU median 0.970 with the bias left out
+    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.950 and 0.959."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
     biased = []
