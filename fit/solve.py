@@ -114,9 +114,9 @@ class LineArt:
             (13 each); at 256² with the shipped settings `u` on 4, 6, 4 (8, 6, 7 without),
             ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each), IoU min 0.963-0.967
             (0.952-0.964). With the offsets held straighter and two more starts as well
-            (`thorough_settings`) every bar but one bundle's ratios is met at 512²; at 256²
-            it stays out, as the rest of the shipped fit's sub-pixel allowances were
-            settled without it.
+            (`thorough_settings`) every bar is met at 512² but one bundle's ratios in two
+            draws of three; at 256² it stays out, as the rest of the shipped fit's sub-pixel
+            allowances were settled without it.
     """
 
     width: float = 0.0
@@ -206,9 +206,10 @@ THOROUGH_STARTS_MORE = ((0.75, 0.0), (0.75, -0.15))
 THOROUGH_SMOOTH = 2.0
 """`LossWeights.smooth` of `thorough_settings` (the shipped 0.5). At 0.5 the 512² fits that
 missed `u` carried 2.7-3.4 times the prior terms of the fits from the truth (bundles 6 and
-19 of `fit.recovery`: bent offsets among them); at 2 `u` came within 0.03 on 15, 15, 14 of
-the 15 split over three draws, from 13, 10, 11 (`thorough_settings`). Bundle 3, whose
-ratios stay off, at 2, 3 and 4: 0.047, 0.044, 0.046 (one draw each)."""
+19 of `fit.recovery`; smoothness, depth and ratio floor together, not split further); at 2
+`u` came within 0.03 on 15, 15, 14 of the 15 split over three draws, from 13, 10, 11
+(`thorough_settings`). Bundle 3, whose ratios stay off, at 2, 3 and 4: 0.047, 0.044, 0.046
+(one draw each)."""
 
 
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
@@ -232,14 +233,16 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     on 13 each, IoU min 0.984-0.985; the bias added: `u` on 13, 10, 11, ratios on 14, 13,
     13, `β` on 13, 12, 13 (on bundles 3 and 11 the loss was lower off the truth than at
     it); the smoothness at 2 as well: `u` on 15, 15, 14, ratios on 15, 14, 13, `β` on 13,
-    13, 12, the misses but bundle 3's ratios all bundle 1's (two children, `β` −39°) in the
+    13, 12, every miss but bundle 3's ratios bundle 1's (two children, `β` −39°) in the
     −1e-4 draw, in a worse basin (`u` 0.14 off, `β` 32°, loss 0.00195 against 0.00104 from
     the truth). In the first three stages `β` and `u` barely move from their starts, so the
-    start nearest the truth decides; both added starts reach its basin there. The shipped settings on the
-    same drawings (one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on 10. At 256² the
-    stages and starts (every start to the end, one more 256² stage) were no closer (`u` on
-    4, ratios on 5, `β` on 9, IoU min 0.963) and the bias alone farther (`LineArt.bias`),
-    so frames up to 256² get the shipped settings.
+    start nearest the truth decides; both added starts reach its basin there. The shipped
+    settings on the same drawings (one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on
+    10. At 256² the stages and starts (every start to the end, one more 256² stage) were no
+    closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963), the bias alone farther
+    (`LineArt.bias`), and the smoothness at 2 alone too (one draw: `u` on 3, ratios on 6,
+    `β` on 7, against 8, 6, 8 shipped; IoU min 0.967 against 0.952-0.964), so frames up
+    to 256² get the shipped settings.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
     if side <= DEFAULT_STAGES[-1].size:
