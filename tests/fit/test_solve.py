@@ -117,8 +117,8 @@ def test_line_art_widths():
     assert (LineArt(2.0).grow, LineArt(2.0).shut) == (1.0, 1.0)  # centred on the edge
     assert (LineArt(2.0, outside=True).grow, LineArt(2.0, outside=True).shut) == (2.0, 1.0)
     assert (LineArt(2.0).hidden_gap, LineArt(2.0, outside=True).hidden_gap) == (0.0, 2.0)
-    # The extraction's boundary `bias` beyond the line's middle (off by default): the mesh is grown
-    # by as much more, the closing unchanged, and each gap looks narrower by it each side.
+    # The extraction's boundary `bias` beyond the line's middle (off by default): the mesh is
+    # grown by as much more, the closing unchanged, and each gap looks narrower by it each side.
     biased = LineArt(2.0, outside=True, bias=0.1)
     assert biased.grow == pytest.approx(2.1) and biased.shut == 1.0
     assert biased.hidden_gap == pytest.approx(2.2)
