@@ -23,8 +23,8 @@ from fit.solve import thorough_settings
 SIZE = 512
 BUNDLES = (1, 7)
 """Two and four children, `β` observable in both, so every bar applies (the bench's 20 have
-the rest; four here, one per children count, took the two-worker pytest run from 8 to 12
-min on the 2-core CPU). Not bundle 3 for four: its ratios come out 0.047-0.051 off over the
+the rest: a 512² fit takes a worker 50-80 s, and the suite stays well under 15 min on the
+2-core CPU). Not bundle 3 for four: its ratios come out 0.047-0.051 off over the
 bench's three draws (the one bar the bench misses, and the loss's own minimum: fitted from
 the truth they end 0.038 off at a higher loss), too near the bar for a check on another
 machine's round-off. In the three draws 1 and 7 are within 0.011 of `u`, 0.032 of the
