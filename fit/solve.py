@@ -107,16 +107,13 @@ class LineArt:
             `thorough_settings` puts it in. Modelled, the fits match the drawings' outlines
             closer, and from their true keyframes at 512² `fit.recovery`'s three- and
             four-child bundles put the split 0.002 late on average instead of 0.010 (up to
-            0.020 instead of 0.028). On its own it did not bring the fits from the first
-            guess closer (three draws of the 20; `u` within 0.03 of 15 split, ratios within
-            0.05, `β` within 10° of 13): `u` on 13, 10, 11 at 512² with `--thorough` as it
-            was then (11, 10, 9 without), ratios on 14, 13, 13 (14 each), `β` on 13, 12, 13
-            (13 each); at 256² with the shipped settings `u` on 4, 6, 4 (8, 6, 7 without),
-            ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each), IoU min 0.963-0.967
-            (0.952-0.964). With the offsets held straighter and two more starts as well
-            (`thorough_settings`) every bar is met at 512² but one bundle's ratios in two
-            draws of three; at 256² it stays out, as the rest of the shipped fit's sub-pixel
-            allowances were settled without it.
+            0.020 instead of 0.028). At 512² it is one part of `thorough_settings` (whose
+            docstring has what each part gave). At 256² with the shipped settings it did
+            not bring the fits from the first guess closer (three draws of the 20; `u`
+            within 0.03 of 15 split, ratios within 0.05, `β` within 10° of 13): `u` on 4,
+            6, 4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each),
+            IoU min 0.963-0.967 (0.952-0.964); there it stays out, as the rest of the
+            shipped fit's sub-pixel allowances were settled without it.
     """
 
     width: float = 0.0
