@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -330,20 +331,42 @@ def with_starts_shifted(settings, d_beta: float):
     return dataclasses.replace(settings, starts=starts)
 
 
+def misses(runs: Sequence[Recovery] | Mapping[int, Recovery]) -> dict[str, dict[int, float]]:
+    """The bundles off each of item 1's bars, by bar: `"iou"` over all (the IoU), `"u"` and
+    `"ratios"` over the split ones (`u` fitted − true, the ratio error), `"beta"` over the
+    split ones where it is observable (the error in degrees). Each maps a bundle's index in
+    `runs` (its key, for a mapping) to that figure, rounded to 4 places."""
+    items = runs.items() if isinstance(runs, Mapping) else enumerate(runs)
+    off = {"iou": {}, "u": {}, "ratios": {}, "beta": {}}
+    for k, r in items:
+        if r.iou < IOU_BAR:
+            off["iou"][k] = round(r.iou, 4)
+        if r.children == 1:
+            continue
+        if r.u_error > U_TOLERANCE:
+            off["u"][k] = round(r.u_fitted - r.u_truth, 4)
+        if r.ratio_error > RATIO_TOLERANCE:
+            off["ratios"][k] = round(r.ratio_error, 4)
+        if r.beta_observable and r.beta_error_deg > BETA_TOLERANCE_DEG:
+            off["beta"][k] = round(r.beta_error_deg, 4)
+    return off
+
+
 def summary(runs: list[Recovery]) -> dict:
-    """How many of `runs` meet each of item 1's bars: the IoU over all, `u` and the ratios
-    over the split ones, `β` over the split ones where it is observable."""
+    """How many of `runs` meet each of item 1's bars (`misses`): the IoU over all, `u` and
+    the ratios over the split ones, `β` over the split ones where it is observable."""
     split = [r for r in runs if r.children > 1]
     observable = [r for r in split if r.beta_observable]
+    off = misses(runs)
     return {
         "bundles": len(runs),
-        "iou_at_bar": sum(r.iou >= IOU_BAR for r in runs),
+        "iou_at_bar": len(runs) - len(off["iou"]),
         "iou_min": round(min(r.iou for r in runs), 4),
         "split": len(split),
-        "u_at_bar": sum(r.u_error <= U_TOLERANCE for r in split),
-        "ratios_at_bar": sum(r.ratio_error <= RATIO_TOLERANCE for r in split),
+        "u_at_bar": len(split) - len(off["u"]),
+        "ratios_at_bar": len(split) - len(off["ratios"]),
         "beta_observable": len(observable),
-        "beta_at_bar": sum(r.beta_error_deg <= BETA_TOLERANCE_DEG for r in observable),
+        "beta_at_bar": len(observable) - len(off["beta"]),
     }
 
 

@@ -10,14 +10,7 @@ the suite fills the other worker."""
 
 import pytest
 
-from fit.recovery import (
-    BETA_TOLERANCE_DEG,
-    IOU_BAR,
-    RATIO_TOLERANCE,
-    U_TOLERANCE,
-    bench_configurations,
-    recover,
-)
+from fit.recovery import bench_configurations, misses, recover
 from fit.solve import thorough_settings
 
 SIZE = 512
@@ -50,30 +43,16 @@ def test_the_bundles_are_split_with_their_split_axis_observable(recoveries):
 
 
 def test_recovered_outlines_match_the_drawings(recoveries):
-    low = {k: round(r.iou, 4) for k, r in recoveries.items() if r.iou < IOU_BAR}
-    assert not low, low
+    assert not misses(recoveries)["iou"]
 
 
 def test_recovered_split_position(recoveries):
-    far = {
-        k: (round(r.u_truth, 3), round(r.u_fitted, 3))
-        for k, r in recoveries.items()
-        if r.children > 1 and r.u_error > U_TOLERANCE
-    }
-    assert not far, far
+    assert not misses(recoveries)["u"]
 
 
 def test_recovered_ratios(recoveries):
-    far = {
-        k: round(r.ratio_error, 3) for k, r in recoveries.items() if r.ratio_error > RATIO_TOLERANCE
-    }
-    assert not far, far
+    assert not misses(recoveries)["ratios"]
 
 
 def test_recovered_split_axis_where_observable(recoveries):
-    far = {
-        k: (round(r.beta_truth_deg, 1), round(r.beta_fitted_deg, 1))
-        for k, r in recoveries.items()
-        if r.beta_observable and r.beta_error_deg > BETA_TOLERANCE_DEG
-    }
-    assert not far, far
+    assert not misses(recoveries)["beta"]

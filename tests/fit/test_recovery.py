@@ -9,7 +9,6 @@ import pytest
 
 from fit.extract import BOUNDARY_BIAS_PX
 from fit.recovery import (
-    BETA_TOLERANCE_DEG,
     IOU_BAR,
     Recovery,
     bench_configurations,
@@ -17,6 +16,7 @@ from fit.recovery import (
     extract_drawing,
     inside_difference,
     iou_of_truth,
+    misses,
     random_configuration,
     ratio_error,
     recover,
@@ -194,24 +194,17 @@ def test_the_view_symmetries_are_allowed_for():
 @pytest.mark.xfail(strict=True, reason=NOT_YET)
 def test_recovered_outlines_match_the_drawings(recoveries):
     assert {r.children for r in recoveries} == {1, 2, 3, 4}
-    low = [(k, round(r.iou, 3)) for k, r in enumerate(recoveries) if r.iou < IOU_BAR]
-    assert not low, low
+    assert not misses(recoveries)["iou"]
 
 
 @pytest.mark.xfail(strict=True, reason=NOT_YET)
 def test_recovered_split_position(recoveries):
-    far = [
-        (k, round(r.u_truth, 3), round(r.u_fitted, 3))
-        for k, r in enumerate(recoveries)
-        if r.children > 1 and r.u_error > 0.03
-    ]
-    assert not far, far
+    assert not misses(recoveries)["u"]
 
 
 @pytest.mark.xfail(strict=True, reason=NOT_YET)
 def test_recovered_ratios(recoveries):
-    far = [(k, round(r.ratio_error, 3)) for k, r in enumerate(recoveries) if r.ratio_error > 0.05]
-    assert not far, far
+    assert not misses(recoveries)["ratios"]
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -226,12 +219,7 @@ def test_recovered_split_axis_where_observable(recoveries):
     """The bar, on CI's 8 bundles (6 with `β` observable)."""
     observable = [r for r in recoveries if r.beta_observable]
     assert len(observable) >= 3
-    far = [
-        (k, round(r.beta_truth_deg, 1), round(r.beta_fitted_deg, 1))
-        for k, r in enumerate(recoveries)
-        if r.beta_observable and r.beta_error_deg > BETA_TOLERANCE_DEG
-    ]
-    assert not far, far
+    assert not misses(recoveries)["beta"]
 
 
 def made_recovery(children: int, **kw) -> Recovery:
@@ -259,8 +247,9 @@ def test_the_bench_reports_the_inside_of_split_bundles_only():
 
 
 def test_the_summary_counts_each_bar_over_its_own_bundles():
-    """`python -m fit.recovery`'s counts: the IoU over all, `u` and the ratios over the
-    split, `β` over the split where it is observable."""
+    """`python -m fit.recovery`'s counts and the bundles off each bar (`misses`, which the
+    accuracy tests assert on): the IoU over all, `u` and the ratios over the split, `β` over
+    the split where it is observable."""
 
     def run(children, iou, du, ratio, beta, observable):
         return made_recovery(
@@ -269,7 +258,7 @@ def test_the_summary_counts_each_bar_over_its_own_bundles():
         )  # fmt: skip
 
     runs = [
-        run(1, 0.99, 0.0, 0.0, 0.0, True),  # unsplit: counted for the IoU only
+        run(1, 0.99, 0.1, 0.0, 30.0, True),  # unsplit: counted for the IoU only
         run(2, 0.96, 0.02, 0.06, 12.0, True),
         run(3, 0.98, -0.04, 0.01, 3.0, True),
         run(4, 0.975, 0.01, 0.05, 30.0, False),
@@ -278,6 +267,18 @@ def test_the_summary_counts_each_bar_over_its_own_bundles():
         "bundles": 4, "iou_at_bar": 3, "iou_min": 0.96, "split": 3, "u_at_bar": 2,
         "ratios_at_bar": 2, "beta_observable": 2, "beta_at_bar": 1,
     }  # fmt: skip
+    assert misses(runs) == {
+        "iou": {1: 0.96},
+        "u": {2: -0.04},
+        "ratios": {1: 0.06},
+        "beta": {1: 12.0},
+    }
+    assert misses({7: runs[2], 9: runs[3]}) == {
+        "iou": {},
+        "u": {7: -0.04},
+        "ratios": {},
+        "beta": {},
+    }
 
 
 def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(monkeypatch):
