@@ -28,9 +28,11 @@ outside the shape. The extraction takes the line's middle, half a line outside t
 silhouette, and where children part the line shuts the gap between them until it is two
 lines wide (measured before the fit modelled it: the split came out ~0.1 late in `u`).
 
-`python -m fit.recovery [--size N] [--bundles N] [--thorough] [--shift RAD] [--line-bias PX]`
-draws, fits and scores the bench's bundles, one JSON line each, then how many meet each
-bar (`summary`); `hairfit bench recovery` runs it at 512² with `--thorough`, three draws.
+`python -m fit.recovery [--size N] [--bundles N] [--thorough] [--shift RAD] [--line-bias PX]
+[--only K …] [--start guess|truth] [--outline-only]` draws, fits and scores the bench's
+bundles (or the ones named), one JSON line each, then how many meet each bar (`summary`);
+`hairfit bench recovery` runs it at 512² with `--thorough`, three draws. `--start truth`
+and `--outline-only` ask where the loss's minimum lies (`recover`).
 """
 
 from __future__ import annotations
@@ -397,7 +399,31 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="the line model's `LineArt.bias` (px; default: the settings', 0.1 with --thorough)",
     )
+    parser.add_argument(
+        "--only",
+        type=int,
+        nargs="+",
+        metavar="K",
+        help="fit only these of the bundles (0-based indices, in the order given)",
+    )
+    parser.add_argument(
+        "--start",
+        choices=("guess", "truth"),
+        default="guess",
+        help="fit from the first guess (default) or from the true keyframe, one start: "
+        "where the loss's minimum near the truth lies (compare the rows' `loss`)",
+    )
+    parser.add_argument(
+        "--outline-only",
+        action="store_true",
+        help="fit OpenGL's silhouette of each keyframe itself (no drawing, no extraction, "
+        "no line): what the outline alone tells of the parameters",
+    )
     args = parser.parse_args(argv)
+    chosen = range(args.bundles) if args.only is None else args.only
+    for k in chosen:
+        if not 0 <= k < args.bundles:
+            parser.error(f"--only {k}: there are bundles 0 to {args.bundles - 1} (--bundles)")
     size = (args.size, args.size)
     settings = thorough_settings(size) if args.thorough else SolveSettings()
     settings = with_starts_shifted(settings, args.shift)
@@ -405,13 +431,17 @@ def main(argv: list[str] | None = None) -> None:
     renderer = ToonRenderer()
     runs = []
     try:
-        for k, config in enumerate(configs):
-            r = recover(config, renderer, settings, line_bias=args.line_bias)
+        for k in chosen:
+            r = recover(
+                configs[k], renderer, settings, drawn=not args.outline_only, start=args.start,
+                line_bias=args.line_bias,
+            )  # fmt: skip
             runs.append(r)
             row = {"bundle": k, "children": r.children, "iou": round(r.iou, 4)}
             row |= {"u_error": round(r.u_error, 4), "ratio_error": round(r.ratio_error, 4)}
             row |= {"beta_error_deg": round(r.beta_error_deg, 2), "observable": r.beta_observable}
-            print(json.dumps(row | {"seconds": round(r.seconds, 1)}), flush=True)
+            row |= {"loss": float(f"{r.loss:.6g}"), "seconds": round(r.seconds, 1)}
+            print(json.dumps(row), flush=True)
     finally:
         renderer.release()
     print(json.dumps({"summary": summary(runs)}), flush=True)

@@ -309,3 +309,32 @@ def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(mon
     assert figures["u_at_bar"] == [6, 4, 4]
     assert figures["u_error_max"] == [0.01, 0.05, 0.05]
     assert figures["iou_at_bar"] == [8, 8, 8] and figures["seconds_median"] == [3.0] * 3
+
+
+def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monkeypatch, capsys):
+    """`python -m fit.recovery --only 3 1 --start truth --outline-only`: those two bundles,
+    in that order, each fitted from its keyframe to its own silhouette, one row each (with
+    the loss, to compare starts), then the summary over them; a bundle past `--bundles` is
+    refused by name (the fits are stood in for)."""
+    import json
+
+    import fit.recovery as recovery
+
+    asked = []
+
+    def recover(config, renderer, settings, drawn=True, start="guess", line_bias=None):
+        asked.append((config.topology.children, drawn, start, line_bias))
+        return made_recovery(config.topology.children, loss=2.5e-3)
+
+    monkeypatch.setattr(recovery, "recover", recover)
+    recovery.main(["--bundles", "4", "--only", "3", "1", "--start", "truth", "--outline-only"])
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert asked == [(4, False, "truth", None), (2, False, "truth", None)]
+    assert [row.get("bundle") for row in rows[:2]] == [3, 1]
+    assert rows[0]["loss"] == 2.5e-3
+    assert rows[2]["summary"]["bundles"] == 2 and rows[2]["summary"]["split"] == 2
+
+    with pytest.raises(SystemExit) as refused:
+        recovery.main(["--bundles", "4", "--only", "4"])
+    assert refused.value.code == 2
+    assert "--only 4: there are bundles 0 to 3" in capsys.readouterr().err
