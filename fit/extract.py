@@ -48,7 +48,7 @@ from __future__ import annotations
 import functools
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -78,6 +78,10 @@ IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and
 0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
 by `fit.solve.thorough_settings`, left out by the shipped settings; see there why)."""
 
+INNER_MARGIN_PX = 3
+"""How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
+the inner half of an outline stroke up to `MAX_LINE_PX` wide."""
+
 # PIL's own decompression-bomb guard, at the same cap (it raises above twice the value).
 Image.MAX_IMAGE_PIXELS = MAX_SIDE * MAX_SIDE
 
@@ -99,6 +103,10 @@ class Target:
         children: estimated number of children: the tips beyond the first branch point
             (1 for an unsplit lock).
         image_size: ``(H, W)`` of the frame.
+        inner_lines: ``(H, W)`` bool, the ink drawn inside the lock more than
+            `INNER_MARGIN_PX` from its outline: where one part passes in front of another,
+            the nearer one's outline (`fit.solve.orient_in_depth` reads which is nearer from
+            it); None where no drawing was seen (a mask given as it is).
     """
 
     mask: np.ndarray
@@ -110,6 +118,7 @@ class Target:
     root: np.ndarray
     children: int
     image_size: tuple[int, int]
+    inner_lines: np.ndarray | None = None
 
     @property
     def area(self) -> int:
@@ -780,7 +789,9 @@ def extract_lock(
             f"{name}: no lock found at seed ({sx:g}, {sy:g}): the region there has only "
             f"{int(lock.sum())} pixels"
         )
-    return target_from_mask(lock, root=root, name=name)
+    target = target_from_mask(lock, root=root, name=name)
+    ink = _downscale_mask(regions.ink, s, (h, w))
+    return replace(target, inner_lines=ink & (target.distance < -INNER_MARGIN_PX))
 
 
 def _as_frame(image) -> Frame:

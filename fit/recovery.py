@@ -21,7 +21,8 @@ What the outline leaves open the drawing's inside shows: where one child passes 
 another the toon draws the nearer one's outline across the farther one, and the tones
 follow the surface. The fit uses only the outline; `inside_difference` scores its toon
 render against the drawing inside the lock (`Recovery.inside_difference`), so a fit in the
-wrong basin can be told from one near the truth by evidence it did not use.
+wrong basin can be told from one near the truth by evidence it did not use, and each split
+row says whether the fit is the bundle's mirror image in depth (`Recovery.mirrored`).
 
 The fit is told how the drawing was drawn (`fit.solve.LineArt`): a line `outline_px` wide
 outside the shape. The extraction takes the line's middle, half a line outside the true
@@ -151,13 +152,25 @@ def beta_observable(config: Configuration, renderer) -> bool:
     )
 
 
+def _beta_distances(fitted: float, truth: float) -> list[float]:
+    """Angular distances of `fitted` to `truth`, `π + truth` (the same bundle) and to `−truth`,
+    `π − truth` (its mirror image in depth), in that order, radians."""
+    out = []
+    for candidate in (truth, math.pi + truth, -truth, math.pi - truth):
+        out.append(abs((fitted - candidate + math.pi) % (2 * math.pi) - math.pi))
+    return out
+
+
 def beta_error_deg(fitted: float, truth: float) -> float:
     """Angular distance of `fitted` to the nearest of `±truth`, `π ± truth`, in degrees."""
-    errors = []
-    for candidate in (truth, -truth, math.pi + truth, math.pi - truth):
-        d = (fitted - candidate + math.pi) % (2 * math.pi) - math.pi
-        errors.append(abs(d))
-    return math.degrees(min(errors))
+    return math.degrees(min(_beta_distances(fitted, truth)))
+
+
+def beta_mirrored(fitted: float, truth: float) -> bool:
+    """Whether `fitted` is nearer the depth mirror's split axis (`−truth`, `π − truth`) than
+    the bundle's own (`truth`, `π + truth`): the same outline, the other bundle inside."""
+    same, flipped, mirror, mirror_flipped = _beta_distances(fitted, truth)
+    return min(mirror, mirror_flipped) < min(same, flipped)
 
 
 def ratio_error(fitted: np.ndarray, truth: np.ndarray) -> float:
@@ -195,6 +208,12 @@ class Recovery:
     @property
     def u_error(self) -> float:
         return abs(self.u_fitted - self.u_truth)
+
+    @property
+    def mirrored(self) -> bool:
+        """The fit is the drawn bundle's mirror image in depth (`beta_mirrored`): told apart
+        only by the drawing's inside (`inside_difference`), which the fit does not use."""
+        return beta_mirrored(math.radians(self.beta_fitted_deg), math.radians(self.beta_truth_deg))
 
 
 def extract_drawing(config: Configuration, drawing: np.ndarray):
@@ -440,6 +459,7 @@ def main(argv: list[str] | None = None) -> None:
             row = {"bundle": k, "children": r.children, "iou": round(r.iou, 4)}
             row |= {"u_error": round(r.u_error, 4), "ratio_error": round(r.ratio_error, 4)}
             row |= {"beta_error_deg": round(r.beta_error_deg, 2), "observable": r.beta_observable}
+            row |= {"mirrored": r.mirrored} if r.children > 1 else {}
             row |= {"loss": float(f"{r.loss:.6g}"), "seconds": round(r.seconds, 1)}
             print(json.dumps(row), flush=True)
     finally:

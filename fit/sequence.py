@@ -44,6 +44,9 @@ class FrameReport:
     seconds: float
     fallback: bool
     message: str
+    mirrored: bool = False
+    """The solve was turned to its mirror image in depth by the drawing's inner lines
+    (`fit.solve.orient_in_depth`): the outline alone cannot tell which child is in front."""
 
     def as_dict(self) -> dict:
         return {
@@ -55,6 +58,7 @@ class FrameReport:
             "seconds": round(self.seconds, 3),
             "fallback": self.fallback,
             "message": self.message,
+            "mirrored": self.mirrored,
         }
 
 
@@ -241,6 +245,7 @@ def fit_sequence(
             result.seconds,
             result.fallback,
             result.message,
+            result.mirrored,
         )
         reports.append(report)
         if on_frame is not None:

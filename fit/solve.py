@@ -42,7 +42,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
 
-from fit.extract import BOUNDARY_BIAS_PX, Target, mask_iou
+from fit.extract import BOUNDARY_BIAS_PX, INNER_MARGIN_PX, Target, mask_iou
 from fit.formats import Camera, Keyframe
 from fit.init import FirstGuess, order_tips, pixels_to_world
 from fit.loss import (
@@ -62,6 +62,7 @@ from model import (
     build_mesh,
     guide_frames,
     mesh_faces,
+    mesh_parts,
     pairs_needed,
     soft_silhouette,
 )
@@ -370,6 +371,8 @@ class FitResult:
         seconds: wall time of the fit.
         fallback: a stage diverged or did not finish and its best iterate (or start) was kept.
         message: what happened, for the user.
+        mirrored: the solve's result was turned to its mirror image in depth, whose inner
+            lines match the drawing's (`orient_in_depth`).
     """
 
     params: FitParams
@@ -384,6 +387,7 @@ class FitResult:
     seconds: float
     fallback: bool
     message: str
+    mirrored: bool = False
 
 
 # ------------------------------------------------------------------------------- data
@@ -853,6 +857,91 @@ def _hard_fn(capacity: int, size: tuple[int, int], grow: float = 0.0):
 _decode = jax.jit(decode)
 
 
+# ----------------------------------------------------------------------- depth order
+
+INNER_LINES_MIN_PX = 10
+"""Fewer inner-line pixels than this in the drawing leave the depth order as solved."""
+INNER_LINE_PX = 2.0
+"""The width of a child's outline where the drawing's line is not modelled (`LineArt`)."""
+MIRROR_GAIN = 0.8
+"""The mirror image is kept where its inner lines miss the drawing's on at most this share
+of the pixels that the solved bundle's miss."""
+
+
+def depth_mirror(params: FitParams) -> FitParams:
+    """The bundle mirrored in depth (`z → −z`, `β → −β`): in a view along `z`, the same
+    outline (vertex for vertex), the other child in front where two cross."""
+    flip = jnp.asarray([1.0, 1.0, -1.0], params.control_points.dtype)
+    return eqx.tree_at(
+        lambda p: (p.control_points, p.offsets, p.beta),
+        params,
+        (params.control_points * flip, params.offsets * flip, -params.beta),
+    )
+
+
+def inner_lines_drawn(
+    topology: Topology, params: FitParams, data: FitData, width: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """`(H, W)` bool each, at `data`'s size: where a drawing of the bundle shows each
+    child's outline (`width` px outside it) not hidden by the trunk or a nearer child —
+    as solved, and mirrored in depth (`depth_mirror`: the same pixels, the order reversed)."""
+    xy = _projected(topology, params, data)
+    z = np.asarray(_vertices_fn(topology)(params, data))[:, 2]
+    vertex_part, face_part = mesh_parts(topology)
+    faces = np.asarray(mesh_faces(topology))
+    h, w = data.mask.shape
+
+    def covered(part: int, grow: float) -> np.ndarray:
+        f = jnp.asarray(faces[face_part == part])
+        capacity = _round_up(int(_pairs(xy, f, (w, h), jnp.float32(IOU_SIGMA), grow)))
+        return np.asarray(_hard_fn(capacity, (w, h), grow)(xy, f)) > 0.5
+
+    trunk = covered(-1, 0.0)
+    children = range(topology.children)
+    bare = [covered(j, 0.0) for j in children]
+    outline = [covered(j, width) & ~bare[j] & ~trunk for j in children]
+    depth = [float(z[vertex_part == j].mean()) for j in children]
+
+    def drawn(towards: float) -> np.ndarray:  # +1: larger z is nearer the viewer
+        lines = np.zeros((h, w), bool)
+        for j in children:
+            nearer = [bare[i] for i in children if towards * (depth[i] - depth[j]) > 0]
+            lines |= outline[j] & ~np.logical_or.reduce(nearer, initial=False)
+        return lines
+
+    return drawn(1.0), drawn(-1.0)
+
+
+def orient_in_depth(
+    topology: Topology, params: FitParams, target: Target, data: FitData, line: LineArt
+) -> tuple[FitParams, bool]:
+    """`params` or its mirror image in depth (`depth_mirror`), whichever's inner lines match
+    the drawing's (`Target.inner_lines`) — and whether it was the mirror.
+
+    A view along `z` draws a bundle and its mirror image with the same outline, so the
+    solve, which fits the outline, ends in either (its starts turn `β` one way): where two
+    children cross, only the drawing's inner line, the nearer child's outline, tells which
+    is in front. `data`: the target's at the frame's size. The solved bundle is kept where
+    the view is not along `z`, there is one child, the drawing shows fewer than
+    `INNER_LINES_MIN_PX` inner-line pixels, or the mirror's do not match them clearly
+    better (`MIRROR_GAIN`).
+    """
+    drawn = target.inner_lines
+    matrix = np.asarray(data.matrix)
+    along_z = np.allclose(matrix[:2, 2], 0.0)  # z moves no pixel: it is depth alone
+    if topology.children < 2 or not along_z or drawn is None:
+        return params, False
+    if np.count_nonzero(drawn) < INNER_LINES_MIN_PX or drawn.shape != data.mask.shape:
+        return params, False
+    inside = target.distance < -INNER_MARGIN_PX
+    width = line.width if line.width > 0 else INNER_LINE_PX
+    solved, mirrored = inner_lines_drawn(topology, params, data, width)
+    misses = [np.count_nonzero((lines & inside) ^ drawn) for lines in (solved, mirrored)]
+    if misses[1] < MIRROR_GAIN * misses[0]:
+        return depth_mirror(params), True
+    return params, False
+
+
 def starts_of(params: FitParams, settings: SolveSettings) -> list[FitParams]:
     """The multi-start: `params` with `β` and `u` moved by each of `settings.starts`."""
     from fit.init import U_RANGE
@@ -950,6 +1039,7 @@ def fit_frame(
         b_over_a=b_over_a,
         line=settings.line,
     )
+    params, mirrored = orient_in_depth(topology, params, target, full, settings.line)
     iou = mask_iou(hard_silhouette(topology, params, full, settings.line.shut), target.mask)
     shape, pose = _decode(params, full)
     keyframe = Keyframe.from_pose(0.0, pose)
@@ -966,6 +1056,7 @@ def fit_frame(
         seconds=time.perf_counter() - t0,
         fallback=fallback,
         message="; ".join(notes) if notes else "converged",
+        mirrored=mirrored,
     )
 
 
@@ -988,6 +1079,7 @@ __all__ = [
     "fit_guess",
     "hard_silhouette",
     "make_data",
+    "orient_in_depth",
     "solve_stage",
     "thorough_settings",
     "loss",

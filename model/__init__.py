@@ -15,7 +15,15 @@ from model._camera import (
 )
 from model._frames import guide_frames
 from model._keyframes import interpolate_pose, stack_poses
-from model._mesh import build_mesh, mesh_faces, mesh_function, taper, vertex_count, vertex_normals
+from model._mesh import (
+    build_mesh,
+    mesh_faces,
+    mesh_function,
+    mesh_parts,
+    taper,
+    vertex_count,
+    vertex_normals,
+)
 from model._raster import (
     SilhouetteResult,
     SilhouetteSettings,
@@ -48,6 +56,7 @@ __all__ = [
     "interpolate_pose",
     "mesh_faces",
     "mesh_function",
+    "mesh_parts",
     "pairs_needed",
     "project",
     "section_polygon",

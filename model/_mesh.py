@@ -221,12 +221,31 @@ def mesh_faces(topology: Topology) -> np.ndarray:
     return _faces(topology)
 
 
-def vertex_count(topology: Topology) -> int:
-    """Number of vertices `build_mesh` returns for `topology`."""
-    M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
+def _part_sizes(topology: Topology) -> tuple[int, int]:
+    """Vertices of the parent and of each child in `build_mesh`'s layout."""
+    M, p, r = topology.sides, topology.rings, topology.child_rings
     parent = (p + 1) * M + 1 if topology.root_cap else 1 + p * M
     child = (r + 1) * M + 1 if topology.tip_cap else r * M + 1
-    return parent + q * child
+    return parent, child
+
+
+def vertex_count(topology: Topology) -> int:
+    """Number of vertices `build_mesh` returns for `topology`."""
+    parent, child = _part_sizes(topology)
+    return parent + topology.children * child
+
+
+@functools.cache
+def mesh_parts(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
+    """Which part each vertex and each face of `mesh_faces` belongs to: `(V,)` and `(F,)`
+    int32 (read-only), −1 for the parent (the trunk), `j` for child `j`."""
+    parent, child = _part_sizes(topology)
+    vertex = np.arange(vertex_count(topology))
+    vertex_part = np.where(vertex < parent, -1, (vertex - parent) // child).astype(np.int32)
+    face_part = vertex_part[_faces(topology).min(axis=1)]
+    for a in (vertex_part, face_part):
+        a.setflags(write=False)
+    return vertex_part, face_part
 
 
 def vertex_normals(vertices: Float[Array, "V 3"], faces) -> Float[Array, "V 3"]:

@@ -48,6 +48,7 @@ def test_fit_one_frame_json(tmp_path, capsys, monkeypatch):
     (row,) = obj["frames"]
     assert set(row) >= {"iou", "loss", "iterations", "seconds"}
     assert row["iou"] >= 0.92 and row["iterations"] > 0
+    assert row["mirrored"] is False  # one child: no depth order to read
     kf = load_keyframes(out)
     assert kf.camera.type == "orthographic" and kf.camera.matrix[1, 1] < 0
     assert len(kf.bundles[0].keyframes) == 1 and obj["children"] == 1

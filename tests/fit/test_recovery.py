@@ -13,6 +13,7 @@ from fit.recovery import (
     Recovery,
     bench_configurations,
     beta_error_deg,
+    beta_mirrored,
     extract_drawing,
     inside_difference,
     iou_of_truth,
@@ -23,6 +24,7 @@ from fit.recovery import (
     render,
     silhouette,
     summary,
+    true_params,
 )
 from fit.solve import LineArt, SolveSettings, Stage
 
@@ -183,12 +185,57 @@ def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
     assert inside_difference(drawing, mirrored, region) > 5.0
 
 
+@pytest.mark.parametrize("k", [1, 3])  # q 2, β −39°; q 4, β −35°
+def test_the_drawings_inner_lines_turn_a_fit_in_the_depth_mirror_round(renderer, k):
+    """`fit.solve.orient_in_depth`: the bundle and its mirror image in depth
+    (`depth_mirror`) have the same outline; the drawing's inner lines keep the bundle as
+    drawn and turn its mirror image back to it, and a target without a drawing (a mask as
+    given) leaves either as it is."""
+    from fit.extract import target_from_mask
+    from fit.loss import LossWeights
+    from fit.solve import depth_mirror, hard_silhouette, make_data, orient_in_depth
+
+    config = bench_configurations(SIZE, 4)[k]
+    target = extract_drawing(config, render(config, renderer))
+    assert np.count_nonzero(target.inner_lines) >= 10
+    line = LineArt(renderer.style.outline_px, True)
+    truth = true_params(config)
+    data = make_data(
+        target, config.camera, SIZE, truth, LossWeights(),
+        b_over_a=float(config.shape.b) / float(config.shape.a), line=line,
+    )  # fmt: skip
+    mirror = depth_mirror(truth)
+    outline = hard_silhouette(config.topology, truth, data)
+    assert np.array_equal(hard_silhouette(config.topology, mirror, data), outline)
+
+    kept, turned = orient_in_depth(config.topology, truth, target, data, line)
+    assert kept is truth and not turned
+    back, turned = orient_in_depth(config.topology, mirror, target, data, line)
+    assert turned and float(back.beta) == pytest.approx(float(truth.beta))
+    np.testing.assert_allclose(back.control_points, truth.control_points, atol=1e-6)
+
+    bare = target_from_mask(target.mask, root=tuple(target.root))
+    assert bare.inner_lines is None
+    left, turned = orient_in_depth(config.topology, mirror, bare, data, line)
+    assert left is mirror and not turned
+
+
 def test_the_view_symmetries_are_allowed_for():
     assert beta_error_deg(-0.3, 0.3) == pytest.approx(0.0, abs=1e-9)
     assert beta_error_deg(math.pi - 0.3, 0.3) == pytest.approx(0.0, abs=1e-9)
     assert beta_error_deg(0.0, math.radians(25)) == pytest.approx(25.0)
     assert ratio_error(np.array([0.2, 0.8]), np.array([0.8, 0.2])) == 0.0
     assert ratio_error(np.array([0.3, 0.7]), np.array([0.2, 0.8])) == pytest.approx(0.1)
+
+
+def test_a_fit_in_the_depth_mirror_is_told_from_one_of_the_bundle_itself():
+    """`β` and `β + π` (ratios reversed) are the drawn bundle; `−β` and `π − β` its mirror
+    image in depth, which the outline cannot tell (`Recovery.mirrored`, in each split row)."""
+    t = math.radians(35)
+    assert not beta_mirrored(math.radians(33), t) and not beta_mirrored(math.pi + t + 0.02, t)
+    assert beta_mirrored(-math.radians(33), t) and beta_mirrored(math.pi - t + 0.02, t)
+    assert made_recovery(4, beta_truth_deg=-35.4, beta_fitted_deg=34.5).mirrored
+    assert not made_recovery(4, beta_truth_deg=-35.4, beta_fitted_deg=-34.5).mirrored
 
 
 @pytest.mark.xfail(strict=True, reason=NOT_YET)
@@ -331,7 +378,7 @@ def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monke
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert asked == [(4, False, "truth", None), (2, False, "truth", None)]
     assert [row.get("bundle") for row in rows[:2]] == [3, 1]
-    assert rows[0]["loss"] == 2.5e-3
+    assert rows[0]["loss"] == 2.5e-3 and rows[0]["mirrored"] is False
     assert rows[2]["summary"]["bundles"] == 2 and rows[2]["summary"]["split"] == 2
 
     with pytest.raises(SystemExit) as refused:

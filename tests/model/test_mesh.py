@@ -10,7 +10,15 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from model import Topology, build_mesh, guide_frames, mesh_faces, taper, vertex_count
+from model import (
+    Topology,
+    build_mesh,
+    guide_frames,
+    mesh_faces,
+    mesh_parts,
+    taper,
+    vertex_count,
+)
 from tests.helpers import hard_mask, iou, make_bundle, view_rotation
 
 VIEWS = [
@@ -55,6 +63,23 @@ def test_fixed_topology_counts_and_valid_faces(q, peak, exponent):
     # The face array does not depend on the continuous parameters.
     _, _, other = make_bundle(q=q, u=0.8, beta=1.0, peak=peak, exponent=exponent)
     assert mesh(topology, shape, other).shape == vertices.shape
+
+
+@pytest.mark.parametrize("q", [1, 3])
+@pytest.mark.parametrize("peak,exponent", [(0.0, 0.6), (1.0, 0.5), (0.3, 0.0)])
+def test_each_face_lies_in_one_part_and_the_parts_are_the_vertex_blocks(q, peak, exponent):
+    topology, shape, pose = make_bundle(q=q, peak=peak, exponent=exponent)
+    faces = mesh_faces(topology)
+    vertex_part, face_part = mesh_parts(topology)
+    assert vertex_part.shape == (vertex_count(topology),) and face_part.shape == (len(faces),)
+    assert not vertex_part.flags.writeable and not face_part.flags.writeable
+    # Each child starts with its own copy of the junction ring, so no face spans two parts.
+    assert np.all(vertex_part[faces] == face_part[:, None])
+    _, _, blocks = split_blocks(topology, np.arange(vertex_count(topology)))
+    for j, block in enumerate(blocks):
+        assert np.all(vertex_part[block] == j)
+    assert np.count_nonzero(vertex_part == -1) == vertex_count(topology) - sum(map(len, blocks))
+    assert set(np.unique(face_part)) == set(range(-1, q))
 
 
 def test_end_types_follow_the_taper():
