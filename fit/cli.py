@@ -261,7 +261,9 @@ def fit(
         for r in reports:
             typer.echo(
                 f"{r.frame}: IoU {r.iou:.4f}, loss {r.loss:.4g}, {r.iterations} iterations, "
-                f"{r.seconds:.1f} s" + (f" ({r.message})" if r.fallback else "")
+                f"{r.seconds:.1f} s"
+                + (f" ({r.message})" if r.fallback else "")
+                + (", turned in depth by the drawing's inner lines" if r.mirrored else "")
             )
         typer.echo(
             f"wrote {len(bundle.keyframes)} keyframe(s), q = {bundle.topology.children}, to {out}"

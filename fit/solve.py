@@ -865,7 +865,12 @@ INNER_LINE_PX = 2.0
 """The width of a child's outline where the drawing's line is not modelled (`LineArt`)."""
 MIRROR_GAIN = 0.8
 """The mirror image is kept where its inner lines miss the drawing's on at most this share
-of the pixels that the solved bundle's miss."""
+of the pixels that the solved bundle's miss. Measured on the recovery bench's 15 split
+bundles (`fit.recovery`): at 512² (`thorough_settings`) the seven fits that ended mirrored
+(`|β| ≥ 20°`) scored 0.33–0.59 and were turned, the rest 0.85–1.83; at 256² (shipped
+settings) 0.60 for the one turned and 0.81–1.36 for the rest (0.83 and 0.89 among those
+as drawn): where a fit's ratios are off (0.08–0.22) its inner lines match the drawing's in
+neither order, and four such stay mirrored (a fifth has `β` 2.8° from 0)."""
 
 
 def depth_mirror(params: FitParams) -> FitParams:
@@ -886,7 +891,8 @@ def inner_lines_drawn(
     child's outline (`width` px outside it) not hidden by the trunk or a nearer child —
     as solved, and mirrored in depth (`depth_mirror`: the same pixels, the order reversed)."""
     xy = _projected(topology, params, data)
-    z = np.asarray(_vertices_fn(topology)(params, data))[:, 2]
+    # The camera's depth, `matrix[2] · X`: smaller is nearer (`architecture.md`).
+    depth_of = np.asarray(_vertices_fn(topology)(params, data)) @ np.asarray(data.matrix)[2, :3]
     vertex_part, face_part = mesh_parts(topology)
     faces = np.asarray(mesh_faces(topology))
     h, w = data.mask.shape
@@ -900,12 +906,12 @@ def inner_lines_drawn(
     children = range(topology.children)
     bare = [covered(j, 0.0) for j in children]
     outline = [covered(j, width) & ~bare[j] & ~trunk for j in children]
-    depth = [float(z[vertex_part == j].mean()) for j in children]
+    depth = [float(depth_of[vertex_part == j].mean()) for j in children]
 
-    def drawn(towards: float) -> np.ndarray:  # +1: larger z is nearer the viewer
+    def drawn(order: float) -> np.ndarray:  # +1: as solved; −1: the order reversed
         lines = np.zeros((h, w), bool)
         for j in children:
-            nearer = [bare[i] for i in children if towards * (depth[i] - depth[j]) > 0]
+            nearer = [bare[i] for i in children if order * (depth[j] - depth[i]) > 0]
             lines |= outline[j] & ~np.logical_or.reduce(nearer, initial=False)
         return lines
 
