@@ -884,32 +884,65 @@ def depth_mirror(params: FitParams) -> FitParams:
     )
 
 
+INNER_LINES_SUPERSAMPLE = 4
+"""How many times finer than the frame `inner_lines_drawn` fills the mesh's parts: their
+coverage then matches the rasteriser's near-hard silhouette to about 1% of the pixels (on
+the boundary: OpenCV fills every pixel an edge touches; 7% at the frame's own size)."""
+
+
+def _covered(triangles: np.ndarray, shape: tuple[int, int], grow: float = 0.0) -> np.ndarray:
+    """`(H, W)` bool: the pixels more than half covered by the `(n, 3, 2)` pixel-space
+    triangles grown by `grow` pixels, sampled `INNER_LINES_SUPERSAMPLE` times finer.
+
+    OpenCV's fill, not the rasteriser: the depth order is read once per frame from a few
+    renders of parts of the mesh, and each part's face count would compile its own
+    rasteriser (it doubled the test suite's time)."""
+    k = INNER_LINES_SUPERSAMPLE
+    h, w = shape
+    covered = np.zeros(shape, bool)
+    if len(triangles) == 0:
+        return covered
+    # Only the box around the part (and its growth) is filled at the fine grid.
+    lo = np.floor(triangles.reshape(-1, 2).min(axis=0) - grow - 1).astype(int)
+    hi = np.ceil(triangles.reshape(-1, 2).max(axis=0) + grow + 1).astype(int)
+    (x0, y0), (x1, y1) = np.maximum(lo, 0), np.minimum(hi, (w, h))
+    if x1 <= x0 or y1 <= y0:
+        return covered
+    fine = np.zeros(((y1 - y0) * k, (x1 - x0) * k), np.uint8)
+    # OpenCV puts pixel centres at integers (the rasteriser at +0.5); 4 bits of sub-pixel.
+    fixed = np.round(((triangles - (x0, y0)) * k - 0.5) * 16).astype(np.int32)
+    for triangle in fixed:
+        cv2.fillConvexPoly(fine, triangle, 1, lineType=cv2.LINE_8, shift=4)
+    if grow > 0:
+        fine = (ndi.distance_transform_edt(fine == 0) <= grow * k).astype(np.uint8)
+    box = cv2.resize(fine.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    covered[y0:y1, x0:x1] = box > 0.5
+    return covered
+
+
 def inner_lines_drawn(
     topology: Topology, params: FitParams, data: FitData, width: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(H, W)` bool each, at `data`'s size: where a drawing of the bundle shows each
     child's outline (`width` px outside it) not hidden by the trunk or a nearer child —
     as solved, and mirrored in depth (`depth_mirror`: the same pixels, the order reversed)."""
-    xy = _projected(topology, params, data)
+    xy = np.asarray(_projected(topology, params, data), np.float64)
     # The camera's depth, `matrix[2] · X`: smaller is nearer (`architecture.md`).
     depth_of = np.asarray(_vertices_fn(topology)(params, data)) @ np.asarray(data.matrix)[2, :3]
     vertex_part, face_part = mesh_parts(topology)
-    faces = np.asarray(mesh_faces(topology))
-    h, w = data.mask.shape
+    triangles = xy[np.asarray(mesh_faces(topology))]
+    shape = data.mask.shape
 
-    def covered(part: int, grow: float) -> np.ndarray:
-        f = jnp.asarray(faces[face_part == part])
-        capacity = _round_up(int(_pairs(xy, f, (w, h), jnp.float32(IOU_SIGMA), grow)))
-        return np.asarray(_hard_fn(capacity, (w, h), grow)(xy, f)) > 0.5
-
-    trunk = covered(-1, 0.0)
+    trunk = _covered(triangles[face_part == -1], shape)
     children = range(topology.children)
-    bare = [covered(j, 0.0) for j in children]
-    outline = [covered(j, width) & ~bare[j] & ~trunk for j in children]
+    bare = [_covered(triangles[face_part == j], shape) for j in children]
+    outline = [
+        _covered(triangles[face_part == j], shape, width) & ~bare[j] & ~trunk for j in children
+    ]
     depth = [float(depth_of[vertex_part == j].mean()) for j in children]
 
     def drawn(order: float) -> np.ndarray:  # +1: as solved; −1: the order reversed
-        lines = np.zeros((h, w), bool)
+        lines = np.zeros(shape, bool)
         for j in children:
             nearer = [bare[i] for i in children if order * (depth[j] - depth[i]) > 0]
             lines |= outline[j] & ~np.logical_or.reduce(nearer, initial=False)
