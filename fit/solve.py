@@ -871,8 +871,8 @@ bundles (`fit.recovery`): at 512² (`thorough_settings`) the seven fits that end
 settings) 0.60 for the one turned and 0.81–1.36 for the rest (0.83 and 0.89 among those
 as drawn): where a fit's ratios are off (0.08–0.22) its inner lines match the drawing's in
 neither order, and four such stay mirrored (a fifth has `β` 2.8° from 0). Measured with
-the rasteriser's renders; with `_covered`'s four 512² bundles 7, 6, 14 and 2 moved by at
-most 0.04 (0.58, 0.86, 0.35, 1.08)."""
+the rasteriser's renders of the parts; with OpenCV's (`_covered`) the shares of 512²
+bundles 7, 6, 14 and 2 moved by at most 0.04 (to 0.58, 0.86, 0.35, 1.08)."""
 
 
 def depth_mirror(params: FitParams) -> FitParams:
