@@ -19,10 +19,12 @@ on white has no hair mass to meet, so nothing in the picture says which end is t
 
 What the outline leaves open the drawing's inside shows: where one child passes in front of
 another the toon draws the nearer one's outline across the farther one, and the tones
-follow the surface. The fit uses only the outline; `inside_difference` scores its toon
-render against the drawing inside the lock (`Recovery.inside_difference`), so a fit in the
-wrong basin can be told from one near the truth by evidence it did not use, and each split
-row says whether the fit is the bundle's mirror image in depth (`Recovery.mirrored`).
+follow the surface. The fit solves for the outline alone and then reads only which child
+is in front from the inner lines (`fit.solve.orient_in_depth`); `inside_difference` scores
+its toon render against the drawing inside the lock (`Recovery.inside_difference`), so a
+fit in the wrong basin can be told from one near the truth by evidence it did not use, and
+each split row says whether the fit is the bundle's mirror image in depth
+(`Recovery.mirrored`).
 
 The fit is told how the drawing was drawn (`fit.solve.LineArt`): a line `outline_px` wide
 outside the shape. The extraction takes the line's middle, half a line outside the true
@@ -211,8 +213,9 @@ class Recovery:
 
     @property
     def mirrored(self) -> bool:
-        """The fit is the drawn bundle's mirror image in depth (`beta_mirrored`): told apart
-        only by the drawing's inside (`inside_difference`), which the fit does not use."""
+        """The fit is the drawn bundle's mirror image in depth (`beta_mirrored`): the same
+        outline; told apart only by the drawing's inside (the inner lines that
+        `fit.solve.orient_in_depth` reads, the tones `inside_difference` scores)."""
         return beta_mirrored(math.radians(self.beta_fitted_deg), math.radians(self.beta_truth_deg))
 
 
