@@ -892,21 +892,25 @@ coverage then matches the rasteriser's near-hard silhouette to about 1% of the p
 the boundary: OpenCV fills every pixel an edge touches; 7% at the frame's own size)."""
 
 
-def _covered(triangles: np.ndarray, shape: tuple[int, int], grow: float = 0.0) -> np.ndarray:
-    """`(H, W)` bool: the pixels more than half covered by the `(n, 3, 2)` pixel-space
-    triangles grown by `grow` pixels, sampled `INNER_LINES_SUPERSAMPLE` times finer.
+def _covered(
+    triangles: np.ndarray, shape: tuple[int, int], grows: tuple[float, ...] = (0.0,)
+) -> list[np.ndarray]:
+    """`(H, W)` bool for each of `grows`: the pixels more than half covered by the
+    `(n, 3, 2)` pixel-space triangles grown by that many pixels, sampled
+    `INNER_LINES_SUPERSAMPLE` times finer (one fill for all of them).
 
     OpenCV's fill, not the rasteriser: the depth order is read once per frame from a few
-    renders of parts of the mesh, and each part's face count would compile its own
-    rasteriser (it doubled the test suite's time)."""
+    renders of parts of the mesh, and the rasteriser would compile once per part's face
+    count and capacity for a few milliseconds' work."""
     k = INNER_LINES_SUPERSAMPLE
     h, w = shape
-    covered = np.zeros(shape, bool)
+    covered = [np.zeros(shape, bool) for _ in grows]
     if len(triangles) == 0:
         return covered
     # Only the box around the part (and its growth) is filled at the fine grid.
-    lo = np.floor(triangles.reshape(-1, 2).min(axis=0) - grow - 1).astype(int)
-    hi = np.ceil(triangles.reshape(-1, 2).max(axis=0) + grow + 1).astype(int)
+    margin = max(grows) + 1
+    lo = np.floor(triangles.reshape(-1, 2).min(axis=0) - margin).astype(int)
+    hi = np.ceil(triangles.reshape(-1, 2).max(axis=0) + margin).astype(int)
     (x0, y0), (x1, y1) = np.maximum(lo, 0), np.minimum(hi, (w, h))
     if x1 <= x0 or y1 <= y0:
         return covered
@@ -915,10 +919,11 @@ def _covered(triangles: np.ndarray, shape: tuple[int, int], grow: float = 0.0) -
     fixed = np.round(((triangles - (x0, y0)) * k - 0.5) * 16).astype(np.int32)
     for triangle in fixed:
         cv2.fillConvexPoly(fine, triangle, 1, lineType=cv2.LINE_8, shift=4)
-    if grow > 0:
-        fine = (ndi.distance_transform_edt(fine == 0) <= grow * k).astype(np.uint8)
-    box = cv2.resize(fine.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-    covered[y0:y1, x0:x1] = box > 0.5
+    outside = ndi.distance_transform_edt(fine == 0) if max(grows) > 0 else None
+    for image, grow in zip(covered, grows, strict=True):
+        grown = fine if grow <= 0 else (outside <= grow * k).astype(np.uint8)
+        box = cv2.resize(grown.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        image[y0:y1, x0:x1] = box > 0.5
     return covered
 
 
@@ -928,19 +933,21 @@ def inner_lines_drawn(
     """`(H, W)` bool each, at `data`'s size: where a drawing of the bundle shows each
     child's outline (`width` px outside it) not hidden by the trunk or a nearer child —
     as solved, and mirrored in depth (`depth_mirror`: the same pixels, the order reversed)."""
-    xy = np.asarray(_projected(topology, params, data), np.float64)
+    vertices = _vertices_fn(topology)(params, data)
+    xy = np.asarray(project_xy(data.matrix, vertices), np.float64)
     # The camera's depth, `matrix[2] · X`: smaller is nearer (`architecture.md`).
-    depth_of = np.asarray(_vertices_fn(topology)(params, data)) @ np.asarray(data.matrix)[2, :3]
+    depth_of = np.asarray(vertices) @ np.asarray(data.matrix)[2, :3]
     vertex_part, face_part = mesh_parts(topology)
     triangles = xy[np.asarray(mesh_faces(topology))]
     shape = data.mask.shape
 
-    trunk = _covered(triangles[face_part == -1], shape)
+    (trunk,) = _covered(triangles[face_part == -1], shape)
     children = range(topology.children)
-    bare = [_covered(triangles[face_part == j], shape) for j in children]
-    outline = [
-        _covered(triangles[face_part == j], shape, width) & ~bare[j] & ~trunk for j in children
-    ]
+    bare, outline = [], []
+    for j in children:
+        inside, grown = _covered(triangles[face_part == j], shape, (0.0, width))
+        bare.append(inside)
+        outline.append(grown & ~inside & ~trunk)
     depth = [float(depth_of[vertex_part == j].mean()) for j in children]
 
     def drawn(order: float) -> np.ndarray:  # +1: as solved; −1: the order reversed
