@@ -63,8 +63,17 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
 
     `jit`- and `vmap`-able (over `shape` and `pose`); the faces are `mesh_faces(topology)`.
     Works in the dtype of `pose.control_points` (float32 by default, float64 too).
+
+    Always through `mesh_function(topology)`'s compiled program, inside a trace too (where
+    it is inlined): run op by op, a first call with a new topology compiled each of its
+    hundreds of small operations and took 11-15 s, against ~2.5 s for the whole program.
     """
     check_pose(topology, pose)
+    return mesh_function(topology)(shape, pose)
+
+
+def _vertices(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 3"]:
+    """`build_mesh`'s body (traced once per topology, dtype and batch shape)."""
     M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
     c = topology.control_points
     dtype = pose.control_points.dtype
@@ -213,7 +222,7 @@ def mesh_function(topology: Topology):
     Closing over the topology instead of passing it as a static argument saves hashing it
     on every call, which is a measurable part of a ~100 µs call.
     """
-    return jax.jit(functools.partial(build_mesh, topology))
+    return jax.jit(functools.partial(_vertices, topology))
 
 
 def mesh_faces(topology: Topology) -> np.ndarray:
