@@ -1,11 +1,11 @@
 """Accuracy item 1 (issue 5) at 512², where the bench meets every bar but one bundle's
 ratios: bundles drawn by OpenGL, extracted and fitted with `fit.solve.thorough_settings`
-(`hairfit fit --thorough`), two of the bench's. `hairfit bench recovery` fits all 20,
+(`hairfit fit --thorough`), one of the bench's. `hairfit bench recovery` fits all 20,
 three draws; at 256² with the shipped settings the bars are not met (`test_recovery.py`,
 `NOT_YET`).
 
 A file of its own, named to be collected first: the two pytest workers (`--dist loadfile`)
-take files in order, so the longest (two 512² fits, ~2 min) starts first and the rest of
+take files in order, so the longest (a 512² fit, ~2 min alone) starts first and the rest of
 the suite fills the other worker."""
 
 import pytest
@@ -14,14 +14,14 @@ from fit.recovery import bench_configurations, misses, recover
 from fit.solve import thorough_settings
 
 SIZE = 512
-BUNDLES = (1, 7)
-"""Two and four children, `β` observable in both, so every bar applies (the bench's 20 have
-the rest: a 512² fit takes a worker 50-80 s, and the suite stays well under 15 min on the
-2-core CPU). Not bundle 3 for four: its ratios come out 0.047-0.051 off over the
-bench's three draws (the one bar the bench misses, and the loss's own minimum: fitted from
+BUNDLES = (7,)
+"""Four children with `β` observable, so every bar applies (the bench's 20 have the rest:
+with bundle 1 (two children) too, the file took 256 s alone and 471 s in the suite beside
+the other worker, a sixth of the suite's summed time). Not bundle 3 for four: its ratios
+come out 0.047-0.051 off over the bench's three draws (the one bar the bench misses, and the loss's own minimum: fitted from
 the truth they end 0.038 off at a higher loss), too near the bar for a check on another
-machine's round-off. In the three draws 1 and 7 are within 0.011 of `u`, 0.032 of the
-ratios, 1.3° of `β`, at IoU ≥ 0.989."""
+machine's round-off. In the three draws 7 (and 1) were within 0.011 of `u`, 0.032 of
+the ratios, 1.3° of `β`, at IoU ≥ 0.989."""
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def recoveries():
 
 
 def test_the_bundles_are_split_with_their_split_axis_observable(recoveries):
-    assert sorted(r.children for r in recoveries.values()) == [2, 4]
+    assert [r.children for r in recoveries.values()] == [4]
     assert all(r.beta_observable for r in recoveries.values())
 
 

@@ -49,22 +49,29 @@ def test_split_drawn_lock():
     assert abs(result.keyframe.u - entry["u"]) <= 0.03
 
 
+DRAWN_IN_CI = 12
+"""The first 12 of the 24 shipped synthetic frames (each q at least twice): all 24 took the
+fixture 306 s alone and ~350 s in the suite (a frame 3-20 s after its topology's first, which
+compiled for 25-36 s); `hairfit bench fit` fits the 24 with every start (`iou_min`)."""
+
+
 @pytest.fixture(scope="module")
 def drawn_fits():
-    # Accuracy item 2 at full size: every shipped synthetic frame (drawn in 2D, not by the
-    # model), its ground-truth mask as the target, the shipped stages from one start (the
-    # (β, u) starts buy β and u, not outline: min 0.9647, median 0.9876 either way; 102 s
-    # against 149 s in the suite; `hairfit bench fit` fits these 24 with every start).
-    out = []
-    for index, entry in enumerate(manifest(SYNTHETIC)):
-        out.append((entry, _fit(index, SolveSettings(starts=((0.0, 0.0),)))[2]))
-    return out
+    # Accuracy item 2 at full size: shipped synthetic frames (drawn in 2D, not by the
+    # model), their ground-truth masks as the targets, the shipped stages from one start
+    # (the (β, u) starts buy β and u, not outline: over the 24, min 0.9647, median 0.9876
+    # either way).
+    entries = manifest(SYNTHETIC)[:DRAWN_IN_CI]
+    return [
+        (entry, _fit(i, SolveSettings(starts=((0.0, 0.0),)))[2]) for i, entry in enumerate(entries)
+    ]
 
 
 def test_drawn_locks_every_frame_and_median(drawn_fits):
     ious = [result.iou for _, result in drawn_fits]
     low = [(e["file"], round(r.iou, 3)) for e, r in drawn_fits if r.iou < 0.92]
-    assert len(ious) == 24 and not low, low
+    assert {e["k"] for e, _ in drawn_fits} == {1, 2, 3, 4}
+    assert len(ious) == DRAWN_IN_CI and not low, low
     assert float(np.median(ious)) >= 0.95, np.median(ious)
     assert not any(r.fallback and "diverged" in r.message for _, r in drawn_fits)
 
