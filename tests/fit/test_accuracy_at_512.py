@@ -18,10 +18,10 @@ BUNDLES = (7,)
 """Four children with `β` observable, so every bar applies (the bench's 20 have the rest:
 with bundle 1 (two children) too, the file took 256 s alone and 471 s in the suite beside
 the other worker, a sixth of the suite's summed time). Not bundle 3 for four: its ratios
-come out 0.047-0.051 off over the bench's three draws (the one bar the bench misses, and the loss's own minimum: fitted from
-the truth they end 0.038 off at a higher loss), too near the bar for a check on another
-machine's round-off. In the three draws 7 (and 1) were within 0.011 of `u`, 0.032 of
-the ratios, 1.3° of `β`, at IoU ≥ 0.989."""
+come out 0.047-0.051 off over the bench's three draws (the one bar the bench misses, and
+the loss's own minimum: fitted from the truth they end 0.038 off at a higher loss), too
+near the bar for a check on another machine's round-off. In the three draws 7 (and 1) were
+within 0.011 of `u`, 0.032 of the ratios, 1.3° of `β`, at IoU ≥ 0.989."""
 
 
 @pytest.fixture(scope="module")
