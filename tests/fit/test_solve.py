@@ -1,6 +1,7 @@
 """One frame with Optimistix (`fit/solve.py`): accuracy on drawn locks, both solvers."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -10,7 +11,10 @@ from fit.solve import SolveSettings, fit_guess
 from tests.fit._fitdata import SMALL, SYNTHETIC, manifest, truth_target
 
 
+@functools.cache
 def _fit(index, settings=SMALL):
+    """Shipped synthetic frame `index` fitted from its first guess (once per settings: the
+    tests only read the results)."""
     entry = manifest(SYNTHETIC)[index]
     target = truth_target(SYNTHETIC, entry)
     cam = frame_camera(target.image_size, target.root)
