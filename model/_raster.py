@@ -470,8 +470,18 @@ def soft_silhouette(
         >>> out = soft_silhouette(xy, jnp.array([[0, 1, 2]]), (16, 16), SilhouetteSettings(0.5))
         >>> round(float(out.image[4, 4]), 3), int(out.overflow)
         (1.0, 0)
+
+    Always through one compiled program per image size and static settings, inside a trace
+    too (where it is inlined): run op by op outside `jit`, each call dispatched its many
+    small operations one by one.
     """
     xy, faces, image_size = _check_inputs(xy, faces, image_size)
+    return _compiled_silhouette(xy, faces, image_size, settings)
+
+
+@eqx.filter_jit
+def _compiled_silhouette(xy, faces, image_size, settings) -> SilhouetteResult:
+    """`soft_silhouette`'s body, on checked inputs (`image_size` a static pair of ints)."""
     tri = xy[faces]
     sigma = settings.sigma.astype(xy.dtype)
     k, tile_id, valid, needed = _bin(
