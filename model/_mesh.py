@@ -69,12 +69,13 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     of small operations, 11.6-12.3 s against 1.7 s for the whole program (a second
     topology 6 s against 1.5 s, a repeated call 0.14 s against 0.5 ms; 2-core CPU).
     """
-    check_pose(topology, pose)
     return mesh_function(topology)(shape, pose)
 
 
 def _vertices(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 3"]:
-    """`build_mesh`'s body (traced once per topology, dtype and batch shape)."""
+    """`build_mesh`'s body (traced once per topology, dtype and batch shape; the pose's
+    shapes are checked there, for `mesh_function`'s callers too)."""
+    check_pose(topology, pose)
     M, p, r, q = topology.sides, topology.rings, topology.child_rings, topology.children
     c = topology.control_points
     dtype = pose.control_points.dtype
