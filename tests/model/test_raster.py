@@ -106,12 +106,9 @@ def thesis_mesh(name, size, camera="orthographic", dtype=np.float32):
     return xy.astype(dtype), np.asarray(mesh_faces(bundle.topology))
 
 
-_render = eqx.filter_jit(soft_silhouette)
-
-
 def render(xy, faces, size, settings):
-    """`soft_silhouette`, jitted (eager dispatch of its many small ops is slow)."""
-    return _render(jnp.asarray(xy), jnp.asarray(faces), size, settings)
+    """`soft_silhouette` (compiled by itself: `model._raster._compiled_silhouette`)."""
+    return soft_silhouette(jnp.asarray(xy), jnp.asarray(faces), size, settings)
 
 
 # ------------------------------------------------------------ fast path vs reference
