@@ -469,6 +469,24 @@ def _is_lock_tone(colour: np.ndarray, lock: np.ndarray, lab: np.ndarray, paint: 
     return float(near.mean()) >= _LOCK_TONE_SHARE
 
 
+def _region_colours(regions: _Regions, rgb: np.ndarray):
+    """Lab at the working scale, each region's median colour over its ink-free pixels, and
+    whether it is painted (`_PAINTED_DELTA_E` from the background's: not the background
+    showing through)."""
+    labels = regions.labels
+    h, w = labels.shape
+    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
+    if regions.scale > 1:
+        lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+    paint = ~regions.ink
+    median_colour = np.full((int(labels.max()) + 1, 3), np.nan)
+    for r in np.unique(labels[paint]):
+        median_colour[r] = np.median(lab[paint & (labels == r)], axis=0)
+    background = median_colour[regions.background_label]
+    painted = np.linalg.norm(median_colour - background, axis=1) >= _PAINTED_DELTA_E
+    return lab, median_colour, painted
+
+
 def _claim_pockets_and_children(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
     """Give the lock the pockets and the children that hang off it.
 
@@ -486,19 +504,11 @@ def _claim_pockets_and_children(lock: np.ndarray, regions: _Regions, rgb: np.nda
     can hang off one another, so the lock grows until nothing is left to claim.
     """
     labels = regions.labels
-    s = regions.scale
     h, w = labels.shape
-    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
-    if s > 1:
-        lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
+    lab, median_colour, painted = _region_colours(regions, rgb)
     paint = ~regions.ink
     background = regions.background_label
     n = int(labels.max()) + 1
-    # Each region's median colour over its ink-free pixels, against the background's.
-    median_colour = np.full((n, 3), np.nan)
-    for r in np.unique(labels[paint]):
-        median_colour[r] = np.median(lab[paint & (labels == r)], axis=0)
-    painted = np.linalg.norm(median_colour - median_colour[background], axis=1) >= _PAINTED_DELTA_E
 
     border = np.zeros(n, bool)
     border[np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])] = True
@@ -593,19 +603,26 @@ def _continues_taper(lock: np.ndarray, path, foot: tuple[int, int], s: int) -> b
     return float(u @ v) / (nu * nv) >= np.cos(np.radians(_TAPER_DEG))
 
 
-def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.ndarray:
+def _claim_tip_strokes(
+    lock: np.ndarray, regions: _Regions, label: int, rgb: np.ndarray
+) -> np.ndarray:
     """Give the lock the thin tips that its outline strokes swallowed.
 
     Where a tip is narrower than its outline stroke the two strokes merge into one dark
     line, and the watershed splits that line down its middle between the surroundings.
     Such a line shows as an ink-skeleton branch that starts on the lock's boundary and ends
     free, with a single other region around it: the lock gets the branch (its medial line).
+    A region of the background's colour (unpainted: the sliver between two children that
+    their outlines shut in at the fork) counts as the background there: a child's tip runs
+    beside one.
     Where the strokes fork just beyond the lock's end (up to ``_FORK_PX``) the branch is
     its only if it is longer than a stroke is wide (the ink of a sharp corner is not a tip)
     and goes on along the tip's taper (`_continues_taper`); a bridge from the fork to the
     lock joins it.
     """
     s = regions.scale
+    _, _, painted = _region_colours(regions, rgb)
+    seen_through = np.flatnonzero(~painted)
     ink_skel = skeletonize(regions.ink)
     nb = _neighbour_count(ink_skel) * ink_skel
     ends = np.argwhere(ink_skel & (nb == 1))
@@ -651,6 +668,7 @@ def _claim_tip_strokes(lock: np.ndarray, regions: _Regions, label: int) -> np.nd
             )
         ring = cv2.dilate(branch.astype(np.uint8), np.ones((6 * s + 1, 6 * s + 1), np.uint8)) > 0
         around = regions.labels[r_lo:r_hi, c_lo:c_hi][ring & ~lock[r_lo:r_hi, c_lo:c_hi]]
+        around = np.where(np.isin(around, seen_through), regions.background_label, around)
         if len(np.unique(around[around != label])) != 1:
             continue
         grown = cv2.dilate(branch.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
@@ -776,7 +794,7 @@ def extract_lock(
         )
     big = _grow_through_necks(regions, label)
     big = _claim_pockets_and_children(big, regions, frame.rgb)
-    big = _claim_tip_strokes(big, regions, label)
+    big = _claim_tip_strokes(big, regions, label, frame.rgb)
     big = _settle_on_line_centre(big, regions, frame.rgb)
     lock = _downscale_mask(big, s, (h, w))
     lock &= ~frame.background

@@ -102,6 +102,21 @@ def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 
 
+@pytest.mark.parametrize("k", [2, 14])  # three children each
+def test_the_extraction_keeps_a_childs_tip_drawn_in_line_only_beside_a_sliver(renderer, k):
+    """Where a child's tip is narrower than its outline it is drawn as one dark stroke, and
+    here it runs beside the sliver of white that the children's outlines shut in at their
+    fork (`fit.extract._claim_tip_strokes`): counted as a region of its own, the sliver
+    left the stroke between two regions, and the tip was cut off 11.4 and 8.1 px short
+    (the truth's IoU against the extraction 0.950 and 0.965; 0.963 and 0.976 kept)."""
+    from scipy import ndimage as ndi
+
+    config = bench_configurations(SIZE, 15)[k]
+    target = extract_drawing(config, render(config, renderer))
+    outside = ndi.distance_transform_edt(~target.mask)[silhouette(config, renderer)]
+    assert outside.max() <= 1.5, outside.max()
+
+
 @pytest.fixture(scope="module")
 def own_silhouette(renderer):
     """An unsplit bundle fitted to OpenGL's silhouette of its keyframe (`drawn=False`: no
