@@ -76,7 +76,9 @@ back with half-covered pixels counted in. Measured on `fit.recovery`'s 20 toon d
 their keyframes' closed silhouettes (`fit.solve.LineArt`) against the extraction reach
 IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and 0.9919 with
 0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
-by `fit.solve.thorough_settings`, left out by the shipped settings; see there why)."""
+by `fit.solve.thorough_settings`, left out by the shipped settings; see there why). Since a
+tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`), 0.9829 at 256² with
+0.1 (min 0.9641); the rest as they were."""
 
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
