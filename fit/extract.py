@@ -471,25 +471,36 @@ def _is_lock_tone(colour: np.ndarray, lock: np.ndarray, lab: np.ndarray, paint: 
     return float(near.mean()) >= _LOCK_TONE_SHARE
 
 
-def _region_colours(regions: _Regions, rgb: np.ndarray):
-    """Lab at the working scale, each region's median colour over its ink-free pixels, and
-    whether it is painted (`_PAINTED_DELTA_E` from the background's: not the background
-    showing through)."""
+@dataclass(frozen=True)
+class _RegionColours:
+    lab: np.ndarray  # (h, w, 3) Lab at the working scale
+    median: np.ndarray  # (labels, 3) each region's median over its ink-free pixels (NaN: none)
+    painted: np.ndarray  # (labels,) bool: `_PAINTED_DELTA_E` or more from the background's
+
+    @property
+    def seen_through(self) -> np.ndarray:
+        """The labels of regions in the background's colour (ink-free pixels, unpainted)."""
+        return np.flatnonzero(np.isfinite(self.median).all(axis=1) & ~self.painted)
+
+
+def _region_colours(regions: _Regions, rgb: np.ndarray) -> _RegionColours:
+    """Each region's colour, and whether it is painted (not the background showing through)."""
     labels = regions.labels
     h, w = labels.shape
     lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
     if regions.scale > 1:
         lab = cv2.resize(lab, (w, h), interpolation=cv2.INTER_NEAREST)
     paint = ~regions.ink
-    median_colour = np.full((int(labels.max()) + 1, 3), np.nan)
+    median = np.full((int(labels.max()) + 1, 3), np.nan)
     for r in np.unique(labels[paint]):
-        median_colour[r] = np.median(lab[paint & (labels == r)], axis=0)
-    background = median_colour[regions.background_label]
-    painted = np.linalg.norm(median_colour - background, axis=1) >= _PAINTED_DELTA_E
-    return lab, median_colour, painted
+        median[r] = np.median(lab[paint & (labels == r)], axis=0)
+    painted = np.linalg.norm(median - median[regions.background_label], axis=1) >= _PAINTED_DELTA_E
+    return _RegionColours(lab, median, painted)
 
 
-def _claim_pockets_and_children(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
+def _claim_pockets_and_children(
+    lock: np.ndarray, regions: _Regions, colours: _RegionColours
+) -> np.ndarray:
     """Give the lock the pockets and the children that hang off it.
 
     A thin tip that its two outline strokes pinch shut is a pocket whose border with the
@@ -507,7 +518,7 @@ def _claim_pockets_and_children(lock: np.ndarray, regions: _Regions, rgb: np.nda
     """
     labels = regions.labels
     h, w = labels.shape
-    lab, median_colour, painted = _region_colours(regions, rgb)
+    lab, median_colour, painted = colours.lab, colours.median, colours.painted
     paint = ~regions.ink
     background = regions.background_label
     n = int(labels.max()) + 1
@@ -606,7 +617,7 @@ def _continues_taper(lock: np.ndarray, path, foot: tuple[int, int], s: int) -> b
 
 
 def _claim_tip_strokes(
-    lock: np.ndarray, regions: _Regions, label: int, rgb: np.ndarray
+    lock: np.ndarray, regions: _Regions, label: int, colours: _RegionColours
 ) -> np.ndarray:
     """Give the lock the thin tips that its outline strokes swallowed.
 
@@ -623,8 +634,7 @@ def _claim_tip_strokes(
     lock joins it.
     """
     s = regions.scale
-    _, _, painted = _region_colours(regions, rgb)
-    seen_through = np.flatnonzero(~painted)
+    seen_through = colours.seen_through
     ink_skel = skeletonize(regions.ink)
     nb = _neighbour_count(ink_skel) * ink_skel
     ends = np.argwhere(ink_skel & (nb == 1))
@@ -795,8 +805,9 @@ def extract_lock(
             "frame's border), not on a lock"
         )
     big = _grow_through_necks(regions, label)
-    big = _claim_pockets_and_children(big, regions, frame.rgb)
-    big = _claim_tip_strokes(big, regions, label, frame.rgb)
+    colours = _region_colours(regions, frame.rgb)
+    big = _claim_pockets_and_children(big, regions, colours)
+    big = _claim_tip_strokes(big, regions, label, colours)
     big = _settle_on_line_centre(big, regions, frame.rgb)
     lock = _downscale_mask(big, s, (h, w))
     lock &= ~frame.background
