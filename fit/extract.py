@@ -77,8 +77,9 @@ their keyframes' closed silhouettes (`fit.solve.LineArt`) against the extraction
 IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and 0.9919 with
 0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
 by `fit.solve.thorough_settings`, left out by the shipped settings; see there why). Since a
-tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`), 0.9829 at 256² with
-0.1 (min 0.9641); the rest as they were."""
+tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`) and a thin child's
+plateau is read from its own pixels (`_PLATEAU_PX`): 0.9796 at 256² and 0.9908 at 512² with
+no bias, 0.9840 and 0.9918 with 0.1 (min 0.9752 and 0.9876; 0.9641 and 0.9864 before)."""
 
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
@@ -690,6 +691,13 @@ def _claim_tip_strokes(
 
 # How far (frame px) the boundary may move to settle on its stroke's centre.
 _SETTLE_PX = 1.5
+# How deep inside (frame px) a side's plateau is read. A child 3-4 px wide has few pixels
+# deeper than `_SETTLE_PX`, so at that depth its plateau came from its neighbours (a child
+# in the shadow tone read the lighter tone beside it, and its boundary settled outside the
+# line's centre). On `fit.recovery`'s 20 toon drawings at 256², the keyframes' closed
+# silhouettes against the extraction (with `BOUNDARY_BIAS_PX`) scored IoU median 0.9840,
+# min 0.9752 at 1 px, against 0.9829 and 0.9641 at 1.5 px; 0.5 and 0.75 px were within 0.0016.
+_PLATEAU_PX = 1.0
 
 
 def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
@@ -712,6 +720,7 @@ def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray)
     d_out = cv2.distanceTransform((~lock).astype(np.uint8), cv2.DIST_L2, 5)
     inner = lock & (d_in > r)
     outer = ~lock & (d_out > r)
+    deep = _PLATEAU_PX * s
     sig = 2.0 * s
 
     def plateau(where):
@@ -719,7 +728,7 @@ def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray)
         den = cv2.GaussianBlur(where.astype(np.float32), (0, 0), sig)
         return num / np.maximum(den, 1e-3)
 
-    side = np.where(lock, plateau(inner), plateau(outer))
+    side = np.where(lock, plateau(lock & (d_in > deep)), plateau(~lock & (d_out > deep)))
     size = int(2 * round(MAX_LINE_PX * s / 2) + 1)
     low = cv2.erode(grey, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
     # Below 12 grey levels of contrast there is no stroke to centre on (a gap).
@@ -919,6 +928,30 @@ def _trace(skel: np.ndarray, nb: np.ndarray, start: tuple[int, int]) -> list[tup
         if nb[nxt] >= 3:
             return path
         cur = nxt
+
+
+def _farthest_path(skel: np.ndarray, start: tuple[int, int]) -> list[tuple[int, int]]:
+    """Pixels from `start` to the skeleton pixel farthest from it along the skeleton (a
+    breadth-first walk of its 8-connected pixels)."""
+    h, w = skel.shape
+    parent = {start: start}
+    frontier = [start]
+    last = start
+    while frontier:
+        nxt = []
+        for cur in frontier:
+            for dr, dc in _NEIGHBOURS:
+                r, c = cur[0] + dr, cur[1] + dc
+                if 0 <= r < h and 0 <= c < w and skel[r, c] and (r, c) not in parent:
+                    parent[(r, c)] = cur
+                    nxt.append((r, c))
+        if nxt:
+            last = nxt[0]
+        frontier = nxt
+    path = [last]
+    while path[-1] != start:
+        path.append(parent[path[-1]])
+    return path[::-1]
 
 
 def _path_length(path: list[tuple[int, int]]) -> float:
@@ -1165,7 +1198,14 @@ def target_from_mask(
         root_end = int(np.argmin([np.linalg.norm(p - root_xy) for p in points]))
     else:
         root_end = int(np.argmax(widths_near))
-        root_xy = _root_from_branch(mask, paths[root_end], dist_in)
+        path = paths[root_end]
+        if _path_length(path) < 2.0 * widths_near[root_end]:
+            # A corner branch of the blunt end (shorter than twice the lock's radius there)
+            # meets the trunk before `_root_from_branch` has read the trunk's axis: on along
+            # the trunk. Else a few pixels of the mask decide between the branch's axis and
+            # the trunk's (lock_020.jpg's root moved 23 px on a 10-pixel change).
+            path = _farthest_path(skel, ends[root_end])
+        root_xy = _root_from_branch(mask, path, dist_in)
     tips = np.array([p for i, p in enumerate(points) if i != root_end], float).reshape(-1, 2)
     children = max(1, len(tips)) if len(ends) >= 2 else 1
     return Target(

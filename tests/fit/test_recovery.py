@@ -39,8 +39,9 @@ NOT_YET = (
     "in all three, CI's one miss); |Δu| median 0.029-0.034, max 0.11-0.23; ratio error max "
     "0.22-0.25; β error on the 13 observable median 7.0-8.4°, max 21-35° (batched with "
     "vmap, the earlier default: the same spread). The drawn keyframes themselves score IoU "
-    "0.958-0.987 against the extraction (median 0.974; unsplit 0.987-0.992; 0.950-0.987, "
-    "median 0.970, while a tip drawn in line only was cut short, bundles 2 and 14): where "
+    "0.965-0.990 against the extraction (median 0.976; unsplit 0.988-0.992; 0.950-0.987, "
+    "median 0.970, while a tip drawn in line only was cut short and a thin child's "
+    "plateau read from its neighbours, fit.extract._PLATEAU_PX): where "
     "children part the drawn outline hides the first 4 px of the gap, and β and the ratios "
     "trade inside one outline. Fits started at the true keyframes keep β within 10° on all "
     "13 but move u up to 0.067 off and the ratios up to 0.17: fitted to the true "
@@ -78,9 +79,10 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
     """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
     CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
-    their drawings (no fit): IoU median 0.970 with the bias left out
-    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.960 and 0.971
-    (0.950 and 0.959 while a tip drawn in line only was cut short)."""
+    their drawings (no fit): IoU median 0.974 with the bias left out
+    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.965 and 0.977
+    (0.970, 0.983, 0.950 and 0.959 while a tip drawn in line only was cut short and a thin
+    child's plateau read from its neighbours: `fit.extract._PLATEAU_PX`)."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
     biased = []
@@ -98,7 +100,7 @@ def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(
     each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and
     0.988 on CI's two, 0.994 with `LineArt.bias`; 0.974 and 0.976 while the closing of the
     line art in the reported IoU was ~0.1 px thin, `fit.solve.closed_silhouette`). With
-    children they score 0.960-0.987 on CI's six: the line hides the start of the gaps
+    children they score 0.965-0.988 on CI's six: the line hides the start of the gaps
     (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
@@ -110,7 +112,8 @@ def test_the_extraction_keeps_a_childs_tip_drawn_in_line_only_beside_a_sliver(re
     here it runs beside the sliver of white that the children's outlines shut in at their
     fork (`fit.extract._claim_tip_strokes`): counted as a region of its own, the sliver
     left the stroke between two regions, and the tip was cut off 11.4 and 8.1 px short
-    (the truth's IoU against the extraction 0.950 and 0.965; 0.963 and 0.976 kept)."""
+    (the truth's IoU against the extraction 0.950 and 0.965; 0.963 and 0.976 kept, 0.971
+    and 0.975 with `fit.extract._PLATEAU_PX` too)."""
     from scipy import ndimage as ndi
 
     config = bench_configurations(SIZE, 15)[k]
