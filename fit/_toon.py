@@ -453,6 +453,19 @@ class ToonRenderer:
             `(H, W, 4)` uint8 RGBA, top row first; straight (not premultiplied) alpha. The
             array is the renderer's own buffer, overwritten by the next call: copy it to keep it.
         """
+        with self.ctx:  # this renderer's context current, whatever another one did since
+            return self._render(meshes, camera, msaa=msaa)
+
+    def silhouette(self, meshes: Sequence[Mesh], camera) -> np.ndarray:
+        """The hard coverage mask of `meshes`: pixels whose centre a triangle covers.
+
+        Returns:
+            `(H, W)` bool at the camera's image size, top row first (a new array).
+        """
+        with self.ctx:
+            return self._silhouette(meshes, camera)
+
+    def _render(self, meshes: Sequence[Mesh], camera, *, msaa: int | None = None) -> np.ndarray:
         meshes, camera, clip = self._prepare(meshes, camera)
         style = self.style
         ctx = self.ctx
@@ -504,12 +517,7 @@ class ToonRenderer:
             _unpremultiply(target.colour, style.background)
         return target.colour
 
-    def silhouette(self, meshes: Sequence[Mesh], camera) -> np.ndarray:
-        """The hard coverage mask of `meshes`: pixels whose centre a triangle covers.
-
-        Returns:
-            `(H, W)` bool at the camera's image size, top row first (a new array).
-        """
+    def _silhouette(self, meshes: Sequence[Mesh], camera) -> np.ndarray:
         meshes, camera, clip = self._prepare(meshes, camera)
         ctx = self.ctx
         target = self._target(camera.image_size, 1, 1)

@@ -182,6 +182,26 @@ def test_toon_render_has_an_outline(renderer):
     ].any()
 
 
+def test_a_renderer_draws_the_same_after_another_was_made_and_released(renderer):
+    """Each renderer has a GL context of its own and makes it current for each drawing:
+    another one made (which makes its own current) and released leaves this one drawing
+    what it is given, its buffers filled in its own context, not in none (there, the
+    last mesh drawn was drawn again: `python -m fit.recovery` called in a test beside the
+    test's own renderer)."""
+    first, then = (
+        keyframe_meshes(load_keyframes(Q3), 0.0),
+        keyframe_meshes(load_keyframes(BASE), 0.0),
+    )
+    camera = load_keyframes(Q3).camera
+    renderer.render(first, camera)
+    other = ToonRenderer(msaa=renderer.msaa)
+    expected = other.render(then, camera).copy(), other.silhouette(then, camera)
+    other.release()
+    assert not np.array_equal(expected[1], renderer.silhouette(first, camera))
+    np.testing.assert_array_equal(renderer.render(then, camera), expected[0])
+    np.testing.assert_array_equal(renderer.silhouette(then, camera), expected[1])
+
+
 def test_two_tones_and_transparent_background():
     kf = load_keyframes(BASE)
     r = ToonRenderer(ToonStyle(tones=2, outline_px=0.0, background=(0, 0, 0, 0)), msaa=1)
