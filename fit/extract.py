@@ -77,9 +77,9 @@ their keyframes' closed silhouettes (`fit.solve.LineArt`) against the extraction
 IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and 0.9919 with
 0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
 by `fit.solve.thorough_settings`, left out by the shipped settings; see there why). Since a
-tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`) and a thin child's
-plateau is read from its own pixels (`_PLATEAU_PX`): 0.9796 at 256² and 0.9908 at 512² with
-no bias, 0.9840 and 0.9918 with 0.1 (min 0.9752 and 0.9876; 0.9641 and 0.9864 before)."""
+tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`), 0.9829 at 256² with
+0.1 (min 0.9641); the rest as they were (a side's plateau read from 1 px deep gave 0.9840
+and 0.9918, but fits farther off: `_PLATEAU_PX`)."""
 
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
@@ -691,13 +691,18 @@ def _claim_tip_strokes(
 
 # How far (frame px) the boundary may move to settle on its stroke's centre.
 _SETTLE_PX = 1.5
-# How deep inside (frame px) a side's plateau is read. A child 3-4 px wide has few pixels
-# deeper than `_SETTLE_PX`, so at that depth its plateau came from its neighbours (a child
-# in the shadow tone read the lighter tone beside it, and its boundary settled outside the
-# line's centre). On `fit.recovery`'s 20 toon drawings at 256², the keyframes' closed
-# silhouettes against the extraction (with `BOUNDARY_BIAS_PX`) scored IoU median 0.9840,
-# min 0.9752 at 1 px, against 0.9829 and 0.9641 at 1.5 px; 0.5 and 0.75 px were within 0.0016.
-_PLATEAU_PX = 1.0
+# How deep (frame px) a side's plateau is read. At 1 px, on `fit.recovery`'s 20 toon
+# drawings, the keyframes' closed silhouettes scored closer to the extraction at 256² (with
+# `BOUNDARY_BIAS_PX`: IoU median 0.9840, min 0.9752, against 0.9829 and 0.9641: a child
+# 3-4 px wide in the shadow tone has few pixels deeper than 1.5 px and read the lighter tone
+# beside it), but the fits at 512² (`fit.solve.thorough_settings`) came farther from their
+# keyframes: bundle 7's split 0.029 off against 0.003 (its `u` bar is 0.03; one draw),
+# bundle 3's ratios 0.058, 0.067, 0.066 over three draws (0.065 fitted from its true
+# keyframe, against 0.036). A narrow gap read at 1 px takes in pixels its strokes partly
+# cover, so its boundaries settled ~0.4 px inside the children. The lock's side at 1 px
+# and the gaps' at 1.5: bundle 7 0.030, bundle 3 0.047, 0.058, 0.058 (0.043 from the
+# truth); the lock's at half its local thickness (1-1.5 px): 0.030 and 0.060 (one draw).
+_PLATEAU_PX = _SETTLE_PX
 
 
 def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray) -> np.ndarray:
