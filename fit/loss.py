@@ -15,7 +15,10 @@ Residuals (`residuals`, one vector, `loss = ½ Σ r²`), all dimensionless:
 - root and tips: the guide's root and each child's tip against the target's (world units);
 - priors: smooth child offsets (second differences along the child), small depth (`z` of
   control points and of the offsets), ratios away from 0, and across a sequence temporal
-  smoothness to the previous frame's fit.
+  smoothness to the previous frame's fit;
+- inner lines (`inner_line_residuals`, where `LossWeights.inner` is set and the data has
+  points to weigh): where the bundle would draw a child's outline inside the lock, its
+  distance to the drawing's nearest inner line (`fit.solve.SolveSettings.inner_steps`).
 """
 
 from __future__ import annotations
@@ -30,7 +33,16 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
 from fit.init import U_RANGE, FirstGuess
-from model import Pose, Shape, SilhouetteSettings, Topology, build_mesh, mesh_faces, soft_silhouette
+from model import (
+    Pose,
+    Shape,
+    SilhouetteSettings,
+    Topology,
+    build_mesh,
+    mesh_faces,
+    mesh_parts,
+    soft_silhouette,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +57,8 @@ class LossWeights:
     ratio: float = 0.2
     ratio_floor: float = 0.08
     temporal: float = 0.3
+    inner: float = 0.0
+    """The drawing's inner lines (`inner_line_residuals`); 0 leaves them out of the loss."""
 
 
 class FitParams(eqx.Module):
@@ -85,6 +99,14 @@ class FitData(eqx.Module):
         b_over_a: section aspect `b / a`.
         grow: pixels at this resolution by which the rendered mesh is grown (static): the
             drawing's line art, `fit.solve.LineArt`; 0 renders the bare silhouette.
+        inner_distance: `(H, W)` pixels from each pixel to the middle of the drawing's
+            nearest inner line (`fit.extract.Target.inner_lines`).
+        inner_weight: `(q, R, 2)` weight of each child outline point (`outline_points`) in
+            `inner_line_residuals`: 0 where the point's line would not be drawn inside the
+            lock (hidden, near the outline) or the term is not used; `(0,)` leaves the term
+            out of the residuals whatever `LossWeights.inner` says (`fit.solve.make_data`
+            without a topology).
+        inner_offset: pixels from a part's edge to the middle of its drawn line.
     """
 
     mask: Float[Array, "H W"]
@@ -98,6 +120,9 @@ class FitData(eqx.Module):
     shape0: Float[Array, " 2"]
     shape_free: Float[Array, ""]
     b_over_a: Float[Array, ""]
+    inner_distance: Float[Array, "H W"]
+    inner_weight: Float[Array, "..."]
+    inner_offset: Float[Array, ""]
     grow: float = eqx.field(static=True, default=0.0)
 
 
@@ -156,6 +181,65 @@ def child_tip_indices(topology: Topology) -> np.ndarray:
 
 def project_xy(matrix, vertices):
     return vertices @ matrix[:2, :3].T + matrix[:2, 3]
+
+
+def child_rings(topology: Topology) -> np.ndarray:
+    """`(q, R, M)` vertex indices of each child's full rings in `build_mesh`'s layout, from
+    its root slice at the split to its last ring before the tip (`model/_mesh.py`)."""
+    M, r = topology.sides, topology.child_rings
+    rings = r + 1 if topology.tip_cap else r
+    vertex_part, _ = mesh_parts(topology)
+    return np.stack(
+        [
+            np.flatnonzero(vertex_part == j)[: rings * M].reshape(rings, M)
+            for j in range(topology.children)
+        ]
+    )
+
+
+def outline_points(topology: Topology, xy):
+    """Each child ring's two outline points in the image and their outward normals,
+    `(q, R, 2, 2)` each (side 0 along `+n`, side 1 along `−n`; `n` the child's image
+    direction turned left): the ring's vertices farthest out on either side of its centre."""
+    ring_xy = xy[child_rings(topology)]  # (q, R, M, 2)
+    centre = ring_xy.mean(axis=2)
+    along = jnp.concatenate(
+        [
+            centre[:, 1:2] - centre[:, :1],
+            centre[:, 2:] - centre[:, :-2],
+            centre[:, -1:] - centre[:, -2:-1],
+        ],
+        axis=1,
+    )
+    along = along / jnp.maximum(jnp.linalg.norm(along, axis=-1, keepdims=True), 1e-6)
+    n = jnp.stack([-along[..., 1], along[..., 0]], axis=-1)
+    n = jax.lax.stop_gradient(n)
+    reach = jnp.einsum("qrmc,qrc->qrm", ring_xy - centre[:, :, None], n)
+    sides = jnp.stack([jnp.argmax(reach, axis=-1), jnp.argmin(reach, axis=-1)], axis=-1)
+    points = jnp.take_along_axis(ring_xy, sides[..., None], axis=2)  # (q, R, 2, 2)
+    normals = jnp.stack([n, -n], axis=2)
+    return points, normals
+
+
+INNER_CAP_PX = 2.0
+"""Stage pixels past which a point's distance to the drawing's inner lines stops pulling
+(`inner_line_residuals`): a line drawn elsewhere, or none, is not chased."""
+
+
+def inner_line_residuals(topology: Topology, xy, data: FitData):
+    """Where the bundle would draw a child's outline inside the lock, the distance (stage
+    px, softly capped at `INNER_CAP_PX`) from its line's middle to the drawing's nearest
+    inner line, weighted by `FitData.inner_weight` (`(q · R · 2,)`).
+
+    Where children overlap in the view, the nearer child's outline is drawn across the
+    farther one: the inner lines place the children's edges where the outline cannot,
+    near the split, where the ratios (not the child offsets) set them."""
+    points, normals = outline_points(topology, xy)
+    middle = points + normals * data.inner_offset
+    # Pixel centres lie at +0.5 (`model.soft_silhouette`).
+    coords = [middle[..., 1].ravel() - 0.5, middle[..., 0].ravel() - 0.5]
+    d = jax.scipy.ndimage.map_coordinates(data.inner_distance, coords, order=1, mode="nearest")
+    return data.inner_weight.ravel() * INNER_CAP_PX * jnp.tanh(d / INNER_CAP_PX)
 
 
 MESH_FD_STEP = 1e-3
@@ -252,7 +336,11 @@ def residuals(
     temporal = (weights.temporal * data.temporal_weight) * (
         _pose_vector(params) - _pose_vector(data.previous)
     )
-    r = jnp.concatenate([silhouette, root, tips, smooth, depth, ratio, temporal])
+    parts = [silhouette, root, tips, smooth, depth, ratio, temporal]
+    if weights.inner > 0 and data.inner_weight.size:
+        xy = project_xy(data.matrix, vertices)
+        parts.append(weights.inner * inner_line_residuals(topology, xy, data))
+    r = jnp.concatenate(parts)
     return r, needed
 
 

@@ -441,6 +441,17 @@ def main(argv: list[str] | None = None) -> None:
         help="fit OpenGL's silhouette of each keyframe itself (no drawing, no extraction, "
         "no line): what the outline alone tells of the parameters",
     )
+    parser.add_argument(
+        "--inner",
+        type=float,
+        default=0.0,
+        metavar="WEIGHT",
+        help="after the solve, one more stage with the drawing's inner lines in the loss "
+        "at this weight (`fit.solve.SolveSettings.inner_steps`; default 0: none)",
+    )
+    parser.add_argument(
+        "--inner-steps", type=int, default=300, help="that stage's steps (default 300)"
+    )
     args = parser.parse_args(argv)
     chosen = range(args.bundles) if args.only is None else args.only
     for k in chosen:
@@ -449,6 +460,9 @@ def main(argv: list[str] | None = None) -> None:
     size = (args.size, args.size)
     settings = thorough_settings(size) if args.thorough else SolveSettings()
     settings = with_starts_shifted(settings, args.shift)
+    if args.inner > 0:
+        weights = dataclasses.replace(settings.weights, inner=args.inner)
+        settings = dataclasses.replace(settings, weights=weights, inner_steps=args.inner_steps)
     configs = bench_configurations(args.size, args.bundles)
     renderer = ToonRenderer()
     runs = []

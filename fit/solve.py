@@ -41,6 +41,7 @@ import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from scipy import ndimage as ndi
+from skimage.morphology import skeletonize
 
 from fit.extract import BOUNDARY_BIAS_PX, INNER_MARGIN_PX, Target, mask_iou
 from fit.formats import Camera, Keyframe
@@ -49,9 +50,11 @@ from fit.loss import (
     FitData,
     FitParams,
     LossWeights,
+    child_rings,
     decode,
     encode,
     loss,
+    outline_points,
     project_xy,
     render,
     residuals,
@@ -320,6 +323,18 @@ class SolveSettings:
             split bundles of `fit.recovery`, with the starts' `β` as here and moved by
             ±1e-4 rad, `β` came within 10° on 11, 7 and 6 of the 13 observable batched
             and 8, 6 and 8 one after another (`u` within 0.03 on 5, 6, 6 and 7, 2, 4).
+        inner_steps: steps of one more stage at the last stage's size and `σ` after the
+            solve, with the drawing's inner lines in the loss (`LossWeights.inner`,
+            `fit.loss.inner_line_residuals`), from the solve's result turned as the inner
+            lines say (`orient_in_depth`); 0 (the default), or `weights.inner` 0, leaves
+            it out. Not part of any shipped settings: on `fit.recovery`'s bundle 3 at 512²
+            (`thorough_settings`, four children, `β` −35°, its ratios the one bar missed;
+            measured with `fit.extract._PLATEAU_PX` at 1 px for the lock's side) 300
+            steps at `inner` 2 brought the ratio error from 0.047, 0.058, 0.058 to 0.039,
+            0.055, 0.056 over three draws (0.043 to 0.038 from its true keyframe), at IoU
+            0.984-0.987 against 0.990, 20-40 s more a fit: the outline, which the true
+            keyframe matches worse than the fit does (loss 0.0031 against 0.0018 there),
+            still decides (`python -m fit.recovery --inner`).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
@@ -338,6 +353,7 @@ class SolveSettings:
     batch: str = "auto"
     soft_edge: bool = True
     starts_through: int | None = None
+    inner_steps: int = 0
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
@@ -346,6 +362,8 @@ class SolveSettings:
             raise ValueError(f"batch must be 'auto', 'vmap' or 'loop', got {self.batch!r}")
         if not self.stages:
             raise ValueError("stages must not be empty")
+        if self.inner_steps < 0:
+            raise ValueError(f"inner_steps must be ≥ 0, got {self.inner_steps!r}")
         if self.starts_through is not None and self.starts_through < 1:
             raise ValueError(f"starts_through must be ≥ 1, got {self.starts_through!r}")
 
@@ -457,6 +475,8 @@ def make_data(
     window: bool = False,
     line: LineArt = LineArt(),
     edge: float = 0.0,
+    topology: Topology | None = None,
+    inner: bool = False,
 ) -> FitData:
     """The `FitData` of `target` at a stage of side `size`.
 
@@ -464,6 +484,10 @@ def make_data(
     whole frame with its longer side `size` (the reported IoU, at the frame's size).
     `line`: the target grown by `line.shut` and the mesh to be grown by `line.grow`.
     `edge`: stage pixels by which the target is grown more (`SolveSettings.soft_edge`).
+    `topology`: the mesh's, to size the inner-line fields (without one the inner-line term
+    is left out); `inner`: fill them from the drawing's inner lines and where `params`
+    would draw its children's outlines inside the lock (`inner_line_weight`), where
+    `weights.inner` is set and the drawing shows `INNER_LINES_MIN_PX` inner-line pixels.
     """
     h, w = target.image_size
     if window:
@@ -475,6 +499,11 @@ def make_data(
     # over the stage's (a frame smaller than `size` is fitted at its own size).
     grow = line.shut + edge * (side if window else w) / wr
     mask, dist = target.mask, target.distance.astype(np.float32)
+    depth_px = dist
+    lines = target.inner_lines
+    inner = inner and weights.inner > 0 and topology is not None and lines is not None
+    inner = inner and np.count_nonzero(lines) >= INNER_LINES_MIN_PX
+    far = _distance_to_lines(lines) if inner else np.zeros_like(dist)
     if grow != 0:
         dist = dist - np.float32(grow)  # the signed distance to the grown boundary
         mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
@@ -483,11 +512,15 @@ def make_data(
     if window:
         mask = _crop(mask, x0, y0, side, "constant")
         dist = _crop(dist, x0, y0, side, "edge")
+        depth_px = _crop(depth_px, x0, y0, side, "edge")
+        far = _crop(far, x0, y0, side, "edge")
         matrix[0, 3] -= x0  # orthographic: pixel = M[:2] · (X, 1), so a shift of origin
         matrix[1, 3] -= y0
         h = w = side
     mask = cv2.resize(mask, (wr, hr), interpolation=cv2.INTER_AREA)
     dist = cv2.resize(dist, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
+    depth_px = cv2.resize(depth_px, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
+    far = cv2.resize(far, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
     r0 = 0.05 * min(hr, wr)
     area = max(float(mask.sum()), 1.0)
     weight = np.sqrt(1.0 + weights.boundary * np.abs(dist) / r0) / np.sqrt(area)
@@ -505,7 +538,12 @@ def make_data(
     if shape0 is None:
         shape0 = (float(params.log_a), float(params.log_exponent))
     f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
-    return FitData(
+    if topology is None:
+        inner_weight = np.zeros((0,))
+    else:
+        inner_weight = np.zeros((q, child_rings(topology).shape[1], 2))
+    offset = (0.5 * (line.width if line.width > 0 else INNER_LINE_PX) + INNER_LINE_OUT_PX) * wr / w
+    data = FitData(
         mask=f32(mask),
         weight=f32(weight),
         matrix=f32(matrix),
@@ -517,8 +555,59 @@ def make_data(
         shape0=f32(shape0),
         shape_free=f32(1.0 if shape_free else 0.0),
         b_over_a=f32(b_over_a),
+        inner_distance=f32(far),
+        inner_weight=f32(inner_weight),
+        inner_offset=f32(offset),
         grow=float(line.grow * wr / w),
     )
+    if inner:
+        margin = (INNER_MARGIN_PX + 1.0) * wr / w
+        weight = inner_line_weight(topology, params, data, depth_px, margin, area)
+        data = eqx.tree_at(lambda d: d.inner_weight, data, f32(weight))
+    return data
+
+
+INNER_LINE_OUT_PX = 0.4
+"""How much farther out than half the line's width the middle of a drawn inner line lies
+from the edge of the part it outlines (`FitData.inner_offset`): on `fit.recovery`'s
+bundle 3 at 512², from its true keyframe, the skeleton of the extraction's inner lines lay
+median 1.4 px out of the children's edges, for a 2 px line."""
+
+
+def _distance_to_lines(lines: np.ndarray) -> np.ndarray:
+    """`(H, W)` float32: pixels from each pixel to the middle (skeleton) of `lines`."""
+    middle = skeletonize(lines)
+    return ndi.distance_transform_edt(~middle).astype(np.float32)
+
+
+def inner_line_weight(
+    topology: Topology, params: FitParams, data: FitData, depth_px, margin: float, area: float
+) -> np.ndarray:
+    """`(q, R, 2)`: each child outline point's weight in the inner-line term
+    (`fit.loss.inner_line_residuals`), for `params` at `data`'s resolution.
+
+    A point counts where its line's middle (`data.inner_offset` out) lies more than
+    `margin` px inside the lock (`depth_px`: the target's signed distance at this
+    resolution; the extraction keeps ink that deep, `Target.inner_lines`) and is covered
+    by neither the trunk, its own child nor a nearer one (`inner_lines_drawn`'s order);
+    weighted by `√(its share of the child's length) / √area`, so that a line 1 px off
+    along a length `L` costs what the outline 1 px off along `L` does."""
+    xy, trunk, covered, depth = _parts_covered(topology, params, data)
+    points, normals = (np.asarray(a, np.float64) for a in outline_points(topology, xy))
+    middle = points + normals * float(data.inner_offset)
+    h, w = data.mask.shape
+    col = np.clip(np.floor(middle[..., 0]).astype(int), 0, w - 1)
+    row = np.clip(np.floor(middle[..., 1]).astype(int), 0, h - 1)
+    shown = (depth_px[row, col] < -margin) & ~trunk[row, col]
+    children = range(topology.children)
+    for j in children:
+        for i in children:
+            if i == j or depth[i] < depth[j]:  # its own child, or a nearer one
+                shown[j] &= ~covered[i][0][row[j], col[j]]
+    step = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # (q, R − 1, 2)
+    pad = np.zeros_like(step[:, :1])
+    share = 0.5 * (np.concatenate([pad, step], 1) + np.concatenate([step, pad], 1))
+    return shown * np.sqrt(share / max(area, 1.0))
 
 
 def _round_up(n: int) -> int:
@@ -927,31 +1016,38 @@ def _covered(
     return covered
 
 
+def _parts_covered(
+    topology: Topology, params: FitParams, data: FitData, grows: tuple[float, ...] = (0.0,)
+):
+    """The mesh's parts at `data`'s size: its vertices' pixel `(x, y)`, the trunk's coverage,
+    each child's coverage grown by each of `grows` (`_covered`), and each child's mean
+    depth (the camera's `matrix[2] · X`: smaller is nearer, `architecture.md`)."""
+    vertices = np.asarray(_vertices_fn(topology)(params, data))
+    xy = np.asarray(project_xy(data.matrix, vertices), np.float64)
+    depth_of = vertices @ np.asarray(data.matrix)[2, :3]
+    vertex_part, face_part = mesh_parts(topology)
+    triangles = xy[np.asarray(mesh_faces(topology))]
+    shape = data.mask.shape
+    (trunk,) = _covered(triangles[face_part == -1], shape)
+    children = range(topology.children)
+    covered = [_covered(triangles[face_part == j], shape, grows) for j in children]
+    depth = [float(depth_of[vertex_part == j].mean()) for j in children]
+    return xy, trunk, covered, depth
+
+
 def inner_lines_drawn(
     topology: Topology, params: FitParams, data: FitData, width: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(H, W)` bool each, at `data`'s size: where a drawing of the bundle shows each
     child's outline (`width` px outside it) not hidden by the trunk or a nearer child —
     as solved, and mirrored in depth (`depth_mirror`: the same pixels, the order reversed)."""
-    vertices = _vertices_fn(topology)(params, data)
-    xy = np.asarray(project_xy(data.matrix, vertices), np.float64)
-    # The camera's depth, `matrix[2] · X`: smaller is nearer (`architecture.md`).
-    depth_of = np.asarray(vertices) @ np.asarray(data.matrix)[2, :3]
-    vertex_part, face_part = mesh_parts(topology)
-    triangles = xy[np.asarray(mesh_faces(topology))]
-    shape = data.mask.shape
-
-    (trunk,) = _covered(triangles[face_part == -1], shape)
+    _, trunk, covered, depth = _parts_covered(topology, params, data, (0.0, width))
     children = range(topology.children)
-    bare, outline = [], []
-    for j in children:
-        inside, grown = _covered(triangles[face_part == j], shape, (0.0, width))
-        bare.append(inside)
-        outline.append(grown & ~inside & ~trunk)
-    depth = [float(depth_of[vertex_part == j].mean()) for j in children]
+    bare = [inside for inside, _ in covered]
+    outline = [grown & ~inside & ~trunk for inside, grown in covered]
 
     def drawn(order: float) -> np.ndarray:  # +1: as solved; −1: the order reversed
-        lines = np.zeros(shape, bool)
+        lines = np.zeros(data.mask.shape, bool)
         for j in children:
             nearer = [bare[i] for i in children if order * (depth[j] - depth[i]) > 0]
             lines |= outline[j] & ~np.logical_or.reduce(nearer, initial=False)
@@ -1062,6 +1158,7 @@ def fit_frame(
             window=crop,
             line=settings.line,
             edge=stage_edge_px(stage, settings),
+            topology=topology,
         )
         solved, capacity[stage.size] = solve_stage(
             topology, batch.params, data, stage, settings, capacity.get(stage.size)
@@ -1088,6 +1185,24 @@ def fit_frame(
         line=settings.line,
     )
     params, mirrored = orient_in_depth(topology, params, target, full, settings.line)
+    if settings.inner_steps and settings.weights.inner > 0 and topology.children > 1:
+        last = settings.stages[-1]
+        data = make_data(
+            target, camera, last.size, params, settings.weights, previous=previous,
+            shape0=shape0, shape_free=shape_free, b_over_a=b_over_a, window=crop,
+            line=settings.line, topology=topology, inner=True,
+        )  # fmt: skip
+        if np.any(np.asarray(data.inner_weight) > 0):
+            polish = Stage(last.size, last.sigma, settings.inner_steps)
+            solved, _ = solve_stage(
+                topology, [params], data, polish, settings, capacity.get(last.size)
+            )
+            if solved.finite[0]:
+                params, value = solved.params[0], float(solved.loss[0])
+                iterations += int(solved.steps[0])
+            else:
+                fallback = True
+                notes.append("the inner-line stage diverged: kept the solve's result")
     iou = mask_iou(hard_silhouette(topology, params, full, settings.line.shut), target.mask)
     shape, pose = _decode(params, full)
     keyframe = Keyframe.from_pose(0.0, pose)

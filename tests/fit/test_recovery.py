@@ -39,9 +39,8 @@ NOT_YET = (
     "in all three, CI's one miss); |Δu| median 0.029-0.034, max 0.11-0.23; ratio error max "
     "0.22-0.25; β error on the 13 observable median 7.0-8.4°, max 21-35° (batched with "
     "vmap, the earlier default: the same spread). The drawn keyframes themselves score IoU "
-    "0.965-0.990 against the extraction (median 0.976; unsplit 0.988-0.992; 0.950-0.987, "
-    "median 0.970, while a tip drawn in line only was cut short and a thin child's "
-    "plateau read from its neighbours, fit.extract._PLATEAU_PX): where "
+    "0.958-0.987 against the extraction (median 0.974; unsplit 0.987-0.992; 0.950-0.987, "
+    "median 0.970, while a tip drawn in line only was cut short, bundles 2 and 14): where "
     "children part the drawn outline hides the first 4 px of the gap, and β and the ratios "
     "trade inside one outline. Fits started at the true keyframes keep β within 10° on all "
     "13 but move u up to 0.067 off and the ratios up to 0.17: fitted to the true "
@@ -79,10 +78,9 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
     """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
     CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
-    their drawings (no fit): IoU median 0.974 with the bias left out
-    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.965 and 0.977
-    (0.970, 0.983, 0.950 and 0.959 while a tip drawn in line only was cut short and a thin
-    child's plateau read from its neighbours: `fit.extract._PLATEAU_PX`)."""
+    their drawings (no fit): IoU median 0.970 with the bias left out
+    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.960 and 0.971
+    (0.950 and 0.959 while a tip drawn in line only was cut short)."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
     biased = []
@@ -381,8 +379,9 @@ def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(mon
 def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monkeypatch, capsys):
     """`python -m fit.recovery --only 3 1 --start truth --outline-only`: those two bundles,
     in that order, each fitted from its keyframe to its own silhouette, one row each (with
-    the loss, to compare starts), then the summary over them; a bundle past `--bundles` is
-    refused by name (the fits are stood in for)."""
+    the loss, to compare starts), then the summary over them; `--inner` adds the
+    inner-line stage; a bundle past `--bundles` is refused by name (the fits are stood in
+    for)."""
     import json
 
     import fit.recovery as recovery
@@ -401,7 +400,111 @@ def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monke
     assert rows[0]["loss"] == 2.5e-3 and rows[0]["mirrored"] is False
     assert rows[2]["summary"]["bundles"] == 2 and rows[2]["summary"]["split"] == 2
 
+    told = []
+    monkeypatch.setattr(
+        recovery,
+        "recover",
+        lambda config, renderer, settings, **kw: (
+            told.append(settings) or made_recovery(config.topology.children)
+        ),
+    )
+    recovery.main(["--bundles", "4", "--only", "3", "--inner", "2", "--inner-steps", "50"])
+    recovery.main(["--bundles", "4", "--only", "3"])
+    assert (told[0].weights.inner, told[0].inner_steps) == (2.0, 50)
+    assert (told[1].weights.inner, told[1].inner_steps) == (0.0, 0)
+    capsys.readouterr()
+
     with pytest.raises(SystemExit) as refused:
         recovery.main(["--bundles", "4", "--only", "4"])
     assert refused.value.code == 2
     assert "--only 4: there are bundles 0 to 3" in capsys.readouterr().err
+
+
+def _inner_cost(config, params, data):
+    """½ Σ r² of the inner-line residuals of `params` (`data` at the frame's size)."""
+    from fit.loss import inner_line_residuals, project_xy
+    from fit.solve import _vertices_fn
+
+    xy = project_xy(data.matrix, _vertices_fn(config.topology)(params, data))
+    r = np.asarray(inner_line_residuals(config.topology, xy, data))
+    return 0.5 * float(np.sum(r * r))
+
+
+@pytest.mark.parametrize("k", [3, 14])  # q 4, β −35°; q 3
+def test_the_drawings_inner_lines_tell_the_true_ratios_from_ones_moved(renderer, k):
+    """`fit.loss.inner_line_residuals`: where the bundle would draw a child's outline
+    inside the lock, the drawing has its inner line (the true keyframe's outline points lie
+    within a pixel of the lines' middles); with the ratios moved the points miss them."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from fit.loss import LossWeights
+    from fit.solve import make_data
+
+    size = 512  # at 256² the lines' middles are 1–2 px off even at the truth
+    config = bench_configurations(size, k + 1)[k]
+    target = extract_drawing(config, render(config, renderer))
+    line = LineArt(renderer.style.outline_px, True)
+    truth = true_params(config)
+    weights = LossWeights(inner=1.0)
+    b_over_a = float(config.shape.b) / float(config.shape.a)
+
+    def data_of(params, **kw):
+        return make_data(
+            target, config.camera, size, params, weights, b_over_a=b_over_a, line=line, **kw
+        )
+
+    data = data_of(truth, topology=config.topology, inner=True)
+    shown = np.asarray(data.inner_weight) > 0
+    assert shown.sum() >= 4
+    at_truth = _inner_cost(config, truth, data)
+
+    q = config.topology.children
+    moved_ratios = np.asarray(config.pose.ratios) + 0.1 * np.where(np.arange(q) < q / 2, 1, -1)
+    moved = eqx.tree_at(lambda p: p.ratio_logits, truth, jnp.log(jnp.float32(moved_ratios)))
+    assert _inner_cost(config, moved, data) > 2 * at_truth
+
+    # Without a topology, or not asked for, the term has no points to weigh.
+    assert data_of(truth).inner_weight.size == 0
+    assert not np.asarray(data_of(truth, topology=config.topology).inner_weight).any()
+
+
+def test_the_inner_line_stage_brings_the_outline_points_onto_the_drawn_lines(renderer):
+    """`SolveSettings.inner_steps`: after the solve, one more stage with the inner lines in
+    the loss; from a keyframe with its ratios moved, its steps lower the inner-line cost."""
+    import dataclasses
+
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from fit.loss import LossWeights
+    from fit.solve import fit_frame, make_data
+
+    size, k = 512, 3
+    config = bench_configurations(size, k + 1)[k]
+    target = extract_drawing(config, render(config, renderer))
+    line = LineArt(renderer.style.outline_px, True)
+    truth = true_params(config)
+    moved_ratios = np.asarray(config.pose.ratios) + 0.05 * np.float32([1, -1, -1, 1])
+    moved = eqx.tree_at(lambda p: p.ratio_logits, truth, jnp.log(jnp.float32(moved_ratios)))
+    b_over_a = float(config.shape.b) / float(config.shape.a)
+    settings = SolveSettings(
+        stages=(Stage(size, 0.02, 2),), line=line, weights=LossWeights(inner=2.0)
+    )
+
+    def fitted(inner_steps):
+        told = dataclasses.replace(settings, inner_steps=inner_steps)
+        return fit_frame(
+            target, config.camera, config.topology, moved, told, b_over_a=b_over_a,
+            multistart=False,
+        )  # fmt: skip
+
+    without, with_inner = fitted(0), fitted(20)
+    assert with_inner.iterations > without.iterations
+    data = make_data(
+        target, config.camera, size, without.params, settings.weights, b_over_a=b_over_a,
+        line=line, topology=config.topology, inner=True,
+    )  # fmt: skip
+    assert _inner_cost(config, with_inner.params, data) < 0.8 * _inner_cost(
+        config, without.params, data
+    )
