@@ -327,14 +327,15 @@ class SolveSettings:
             solve, with the drawing's inner lines in the loss (`LossWeights.inner`,
             `fit.loss.inner_line_residuals`), from the solve's result turned as the inner
             lines say (`orient_in_depth`); 0 (the default), or `weights.inner` 0, leaves
-            it out. Not part of any shipped settings: on `fit.recovery`'s bundle 3 at 512²
-            (`thorough_settings`, four children, `β` −35°, its ratios the one bar missed;
-            measured with `fit.extract._PLATEAU_PX` at 1 px for the lock's side) 300
-            steps at `inner` 2 brought the ratio error from 0.047, 0.058, 0.058 to 0.039,
-            0.055, 0.056 over three draws (0.043 to 0.038 from its true keyframe), at IoU
-            0.984-0.987 against 0.990, 20-40 s more a fit: the outline, which the true
-            keyframe matches worse than the fit does (loss 0.0031 against 0.0018 there),
-            still decides (`python -m fit.recovery --inner`).
+            it out. Not part of any shipped settings. On `fit.recovery`'s bundle 3 at 512²
+            (`thorough_settings`, four children, `β` −35°, its ratios the one bar missed)
+            300 steps at `inner` 2 brought the ratio error from 0.047, 0.050, 0.051 to
+            0.046, 0.048, 0.049 over three draws (0.034 from its true keyframe), at IoU
+            0.984-0.985 against 0.990, ~40 s more a fit; but on the others it did harm
+            (first draw): bundle 2's ratios 0.049 off at IoU 0.981, bundle 5's `β` 7.2°
+            off, bundle 1's ratios 0.026 (each ≤ 0.047 and 4° without). The outline, which
+            the true keyframe matches worse than the fit does (bundle 3: loss 0.0031
+            against 0.0018), pulls the other way (`python -m fit.recovery --inner`).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
