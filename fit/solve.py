@@ -500,11 +500,6 @@ def make_data(
     # over the stage's (a frame smaller than `size` is fitted at its own size).
     grow = line.shut + edge * (side if window else w) / wr
     mask, dist = target.mask, target.distance.astype(np.float32)
-    depth_px = dist
-    lines = target.inner_lines
-    inner = inner and weights.inner > 0 and topology is not None and lines is not None
-    inner = inner and np.count_nonzero(lines) >= INNER_LINES_MIN_PX
-    far = _distance_to_lines(lines) if inner else np.zeros_like(dist)
     if grow != 0:
         dist = dist - np.float32(grow)  # the signed distance to the grown boundary
         mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
@@ -513,15 +508,11 @@ def make_data(
     if window:
         mask = _crop(mask, x0, y0, side, "constant")
         dist = _crop(dist, x0, y0, side, "edge")
-        depth_px = _crop(depth_px, x0, y0, side, "edge")
-        far = _crop(far, x0, y0, side, "edge")
         matrix[0, 3] -= x0  # orthographic: pixel = M[:2] · (X, 1), so a shift of origin
         matrix[1, 3] -= y0
         h = w = side
     mask = cv2.resize(mask, (wr, hr), interpolation=cv2.INTER_AREA)
     dist = cv2.resize(dist, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
-    depth_px = cv2.resize(depth_px, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
-    far = cv2.resize(far, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
     r0 = 0.05 * min(hr, wr)
     area = max(float(mask.sum()), 1.0)
     weight = np.sqrt(1.0 + weights.boundary * np.abs(dist) / r0) / np.sqrt(area)
@@ -539,6 +530,15 @@ def make_data(
     if shape0 is None:
         shape0 = (float(params.log_a), float(params.log_exponent))
     f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
+    lines = target.inner_lines
+    inner = inner and weights.inner > 0 and topology is not None and lines is not None
+    inner = inner and np.count_nonzero(lines) >= INNER_LINES_MIN_PX
+
+    def at_stage(distance):  # a distance map of the frame (px) at this stage (stage px)
+        framed = _crop(distance, x0, y0, side, "edge") if window else distance
+        return cv2.resize(framed, (wr, hr), interpolation=cv2.INTER_AREA) * (wr / w)
+
+    far = at_stage(_distance_to_lines(lines)) if inner else np.zeros((hr, wr), np.float32)
     if topology is None:
         inner_weight = np.zeros((0,))
     else:
@@ -563,6 +563,7 @@ def make_data(
     )
     if inner:
         margin = (INNER_MARGIN_PX + 1.0) * wr / w
+        depth_px = at_stage(target.distance.astype(np.float32))
         weight = inner_line_weight(topology, params, data, depth_px, margin, area)
         data = eqx.tree_at(lambda d: d.inner_weight, data, f32(weight))
     return data
