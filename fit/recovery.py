@@ -244,6 +244,29 @@ def iou_of_truth(config: Configuration, target, line) -> float:
     return mask_iou(hard_silhouette(config.topology, truth, data, line.shut), target.mask)
 
 
+def boundary_offset(config: Configuration, target, line) -> tuple[float, float]:
+    """How far the extraction's boundary lies from the drawn keyframe's, in frame pixels,
+    as means along the outline: `(mean |offset|, mean signed offset)`, positive outward.
+
+    The keyframe's silhouette closed by the line model (`fit.solve.closed_coverage`, to a
+    fraction of a pixel) against `target`'s mask: the summed difference of their coverage
+    over the target contour's length. The mask's whole pixels put a floor of ~¼ px under
+    the first (a straight edge at a random offset); the second is what
+    `fit.extract.BOUNDARY_BIAS_PX` says, with `line.bias` 0."""
+    from fit.loss import LossWeights
+    from fit.solve import closed_coverage, make_data
+
+    truth = true_params(config)
+    data = make_data(
+        target, config.camera, max(target.image_size), truth, LossWeights(),
+        b_over_a=float(config.shape.b) / float(config.shape.a), line=line,
+    )  # fmt: skip
+    drawn = closed_coverage(config.topology, truth, data, line.shut)
+    difference = target.mask.astype(np.float64) - drawn
+    length = float(np.linalg.norm(np.diff(target.contour, axis=0), axis=1).sum())
+    return float(np.abs(difference).sum() / length), float(difference.sum() / length)
+
+
 def true_params(config: Configuration):
     """The solver's parameters (`fit.loss.FitParams`) of the configuration's own keyframe."""
     from fit.init import FirstGuess

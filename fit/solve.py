@@ -895,6 +895,31 @@ def hard_silhouette(
     fitted: IoU 0.963 with that and the target grown by whole pixels, 0.990 with a finer
     grid and the target grown by coverage).
     """
+    render = _sampler(topology, params, data)
+    if shut <= 0:
+        return render(1, data.grow)
+    return closed_silhouette(render, data.mask.shape, data.grow, shut)
+
+
+def closed_coverage(
+    topology: Topology, params: FitParams, data: FitData, shut: float, samples: int = 5
+) -> np.ndarray:
+    """`(H, W)` float: each pixel's share of `samples`² points inside `hard_silhouette`'s
+    shape (grown by `data.grow`, shrunk back by `shut` pixels), its edge to a fraction of
+    a pixel where `hard_silhouette` rounds it to whole pixels (`fit.recovery.boundary_offset`)."""
+    render = _sampler(topology, params, data)
+    k = samples
+    closed = render(k, data.grow)
+    if shut > 0:
+        inside = ndi.distance_transform_edt(np.pad(closed, 1))[1:-1, 1:-1]
+        closed = (inside - 0.5 > shut * k) | render(k, data.grow - shut)
+    h, w = data.mask.shape
+    return cv2.resize(closed.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+
+
+def _sampler(topology: Topology, params: FitParams, data: FitData):
+    """`render(k, grow)`: the near-hard silhouette grown by `grow` pixels of `data`'s size,
+    sampled at the pixel centres of a grid `k` times finer, bool."""
     xy = _projected(topology, params, data)
     h, w = data.mask.shape
     faces = jnp.asarray(mesh_faces(topology))
@@ -904,9 +929,7 @@ def hard_silhouette(
         capacity = _round_up(int(_pairs(fine, faces, size, jnp.float32(IOU_SIGMA), fine_grow)))
         return np.asarray(_hard_fn(capacity, size, fine_grow)(fine, faces)) > 0.5
 
-    if shut <= 0:
-        return render(1, data.grow)
-    return closed_silhouette(render, (h, w), data.grow, shut)
+    return render
 
 
 def closed_silhouette(
@@ -1241,6 +1264,7 @@ __all__ = [
     "SolveSettings",
     "Stage",
     "fit_frame",
+    "closed_coverage",
     "fit_guess",
     "hard_silhouette",
     "make_data",

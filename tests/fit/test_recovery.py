@@ -93,6 +93,25 @@ def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, 
     assert min(biased) > min(unbiased)
 
 
+def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer):
+    """`fit.extract.BOUNDARY_BIAS_PX`, measured directly (`boundary_offset`: the keyframe's
+    closed silhouette to a fraction of a pixel against the extracted mask, no fit): on
+    CI's 8 drawings the boundary lies 0.128 px outside the line's middle (median; 0.091 on
+    the bench's 20 at 256², 0.088 at 512²), 0.282 px from it on average (0.274 and 0.257;
+    whole pixels alone put ~¼ px there). With the boundary left on the stroke's darkest
+    pixels (`fit.extract._settle_on_line_centre` skipped) it lay 0.173 px inside, 0.303 off."""
+    from fit.recovery import boundary_offset
+
+    line = LineArt(renderer.style.outline_px, outside=True)
+    offsets = []
+    for config in bench_configurations(SIZE, CONFIGURATIONS):
+        target = extract_drawing(config, render(config, renderer))
+        offsets.append(boundary_offset(config, target, line))
+    mean_abs, signed = np.median(offsets, axis=0)
+    assert abs(signed - BOUNDARY_BIAS_PX) <= 0.05, np.round(offsets, 3)
+    assert mean_abs <= 0.30, np.round(offsets, 3)
+
+
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
     each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and

@@ -212,6 +212,19 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     grown = cv2.resize(np.asarray(fine.image, np.float32), (w, h), interpolation=cv2.INTER_AREA)
     assert mask_iou(closed, grown > 0.5) >= 0.99, mask_iou(closed, grown > 0.5)
 
+    # The same closing to a fraction of a pixel (`closed_coverage`): the area the 4× finer
+    # render covers, and whole pixels where the rounded one is deep in or out.
+    from scipy import ndimage as ndi
+
+    from fit.solve import closed_coverage
+
+    share = closed_coverage(guess.topology, params, data, shut=1.0)
+    assert share.sum() == pytest.approx(grown.sum(), rel=0.005), (share.sum(), grown.sum())
+    edge = (share > 0.05) & (share < 0.95)
+    assert edge.sum() > 0.5 * len(target.contour), edge.sum()
+    deep = ndi.distance_transform_edt(~edge) > 1.5
+    assert np.array_equal((share > 0.5)[deep], closed[deep])
+
 
 def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
     """`SolveSettings.batch`: a stage's starts one after another (on the CPU the faster,
