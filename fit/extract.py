@@ -79,7 +79,19 @@ IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and
 by `fit.solve.thorough_settings`, left out by the shipped settings; see there why). Since a
 tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`), 0.9829 at 256² with
 0.1 (min 0.9641); the rest as they were (a side's plateau read from 1 px deep gave 0.9840
-and 0.9918, but fits farther off: `_PLATEAU_PX`)."""
+and 0.9918, but fits farther off: `_PLATEAU_PX`). Measured directly
+(`fit.recovery.boundary_offset`, medians over the 20): 0.091 px out at 256², 0.088 at
+512² (0.274 and 0.257 px off on average). It comes from the averaging back: on the finer
+grid the boundary lies 0.07-0.08 px inside the line's middle, and a pixel half covered
+there is counted in (an edge along the grid's axes through a pixel's middle gains half a
+pixel). Fitting that finer boundary instead (its coverage, 0.139 and 0.125 px off on
+average), moved out by the difference (0.15 px) so that the fits' IoU against the mask
+held, brought the ratios closer but `u` farther: fitted from their true keyframes at 512²
+(`fit.solve.thorough_settings`), the 15 split bundles' ratios came within 0.023 (0.038 on
+this mask) but `u` within only 0.032 (0.018), and from their first guesses (one draw,
+stopped after 16) `u` missed its bar on two, bundles 7 and 10 (0.040 and 0.032; 0.003 and
+0.029 on this mask). Where a gap opens, its apex lies a pixel or so off the keyframe's on
+both grids alike (bundle 10: one gap's too early, the other's too late)."""
 
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past

@@ -331,11 +331,16 @@ class SolveSettings:
             (`thorough_settings`, four children, `β` −35°, its ratios the one bar missed)
             300 steps at `inner` 2 brought the ratio error from 0.047, 0.050, 0.051 to
             0.046, 0.048, 0.049 over three draws (0.034 from its true keyframe), at IoU
-            0.984-0.985 against 0.990, ~40 s more a fit; but on the others it did harm
-            (first draw): bundle 2's ratios 0.049 off at IoU 0.981, bundle 5's `β` 7.2°
-            off, bundle 1's ratios 0.026 (each ≤ 0.047 and 4° without). The outline, which
-            the true keyframe matches worse than the fit does (bundle 3: loss 0.0031
-            against 0.0018), pulls the other way (`python -m fit.recovery --inner`).
+            0.984-0.985 against 0.990, ~40 s more a fit. On all 20 (`python -m
+            fit.recovery --size 512 --thorough --inner 2 [--shift=±1e-4]`) two of the three
+            draws met every bar, but the third missed `u` on bundle 5 (0.035 off, 0.009
+            in the other two) and the margins narrowed: ratios up to 0.049 (bundle 2, 0.015
+            without), `β` up to 7.2° (bundle 5, 4.0°), IoU down to 0.980 (0.985); a split
+            fit's median 33-47 s (31-39 s). One miss in three draws against two (bundle 3's
+            ratios, by 0.0004 and 0.0012), each larger and nearer the bars elsewhere: not
+            a clear gain, so it stays out. The outline, which the true keyframe matches
+            worse than the fit does (bundle 3: loss 0.0031 against 0.0018), pulls the
+            other way (`python -m fit.recovery --inner`).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
