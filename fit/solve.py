@@ -334,13 +334,14 @@ class SolveSettings:
             0.984-0.985 against 0.990, ~40 s more a fit. On all 20 (`python -m
             fit.recovery --size 512 --thorough --inner 2 [--shift=±1e-4]`) two of the three
             draws met every bar, but the third missed `u` on bundle 5 (0.035 off, 0.009
-            in the other two) and the margins narrowed: ratios up to 0.049 (bundle 2, 0.015
-            without), `β` up to 7.2° (bundle 5, 4.0°), IoU down to 0.980 (0.985); a split
-            fit's median 33-47 s (31-39 s). One miss in three draws against two (bundle 3's
-            ratios, by 0.0004 and 0.0012), each larger and nearer the bars elsewhere: not
-            a clear gain, so it stays out. The outline, which the true keyframe matches
-            worse than the fit does (bundle 3: loss 0.0031 against 0.0018), pulls the
-            other way (`python -m fit.recovery --inner`).
+            in the other two) and the margins narrowed: ratios up to 0.049 (bundle 2; all
+            but bundle 3's ≤ 0.047 without), `β` up to 7.2° (bundle 5; ≤ 4.0° without),
+            IoU down to 0.980 (0.985); a split fit's median 33-47 s (31-39 s). One miss
+            in three draws against two (bundle 3's ratios, by 0.0004 and 0.0012), but a
+            larger one, with the rest nearer their bars: not a clear gain, so it stays
+            out. The outline, which the true keyframe matches worse than the fit does
+            (bundle 3: loss 0.0031 against 0.0018), pulls the other way (`python -m
+            fit.recovery --inner`).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
@@ -1268,8 +1269,8 @@ __all__ = [
     "FitResult",
     "SolveSettings",
     "Stage",
-    "fit_frame",
     "closed_coverage",
+    "fit_frame",
     "fit_guess",
     "hard_silhouette",
     "make_data",
