@@ -65,6 +65,13 @@ def recoveries(renderer):
     return [recover(c, renderer, SolveSettings()) for c in configs]
 
 
+@pytest.fixture(scope="module")
+def drawn(renderer):
+    """CI's configurations and the extraction of their drawings, not fitted."""
+    configs = bench_configurations(SIZE, CONFIGURATIONS)
+    return [(c, extract_drawing(c, render(c, renderer))) for c in configs]
+
+
 def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(recoveries):
     """The fit's bare silhouette against the true one (not the issue's bar: a floor). The
     extraction gives the toon's outline middle, a pixel outside the bundle; fitting that
@@ -75,7 +82,7 @@ def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(re
     assert np.median(truth) >= 0.96 and min(truth) >= 0.90, np.round(truth, 3)
 
 
-def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries):
+def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries, drawn):
     """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
     CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
     their drawings (no fit): IoU median 0.970 with the bias left out
@@ -83,17 +90,14 @@ def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, 
     (0.950 and 0.959 while a tip drawn in line only was cut short)."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
-    biased = []
-    for config in bench_configurations(SIZE, CONFIGURATIONS):
-        target = extract_drawing(config, render(config, renderer))
-        biased.append(iou_of_truth(config, target, line))
+    biased = [iou_of_truth(config, target, line) for config, target in drawn]
     assert np.median(biased) >= np.median(unbiased) + 0.008, (
         np.round(biased, 4), np.round(unbiased, 4),
     )  # fmt: skip
     assert min(biased) > min(unbiased)
 
 
-def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer):
+def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer, drawn):
     """`fit.extract.BOUNDARY_BIAS_PX`, measured directly (`boundary_offset`: the keyframe's
     closed silhouette to a fraction of a pixel against the extracted mask, no fit): on
     CI's 8 drawings the boundary lies 0.128 px outside the line's middle (median; 0.091 on
@@ -103,10 +107,7 @@ def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer):
     from fit.recovery import boundary_offset
 
     line = LineArt(renderer.style.outline_px, outside=True)
-    offsets = []
-    for config in bench_configurations(SIZE, CONFIGURATIONS):
-        target = extract_drawing(config, render(config, renderer))
-        offsets.append(boundary_offset(config, target, line))
+    offsets = [boundary_offset(config, target, line) for config, target in drawn]
     mean_abs, signed = np.median(offsets, axis=0)
     assert abs(signed - BOUNDARY_BIAS_PX) <= 0.05, np.round(offsets, 3)
     assert mean_abs <= 0.30, np.round(offsets, 3)
