@@ -122,6 +122,11 @@ class Target:
             `INNER_MARGIN_PX` from its outline: where one part passes in front of another,
             the nearer one's outline (`fit.solve.orient_in_depth` reads which is nearer from
             it); None where no drawing was seen (a mask given as it is).
+        outlined_distance: ``(H, W)`` float32, signed distance in pixels (as `distance`) to
+            where the drawing's background begins around the lock: the lock with the
+            outer half of its outline strokes, to a fraction of a pixel (`mask`'s edge is
+            whole pixels), and with every gap its strokes fill shut; what
+            `fit.solve.SolveSettings.outlined` fits. None where no drawing was seen.
     """
 
     mask: np.ndarray
@@ -134,6 +139,7 @@ class Target:
     children: int
     image_size: tuple[int, int]
     inner_lines: np.ndarray | None = None
+    outlined_distance: np.ndarray | None = None
 
     @property
     def area(self) -> int:
@@ -730,13 +736,27 @@ def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray)
     """
     s = regions.scale
     r = _SETTLE_PX * s
+    d_in, d_out, cover = _ink_cover(lock, s, regions.links, rgb)
+    inner = lock & (d_in > r)
+    outer = ~lock & (d_out > r)
+    markers = np.zeros(lock.shape, np.int32)
+    markers[inner] = 1
+    markers[outer] = 2
+    markers[skeletonize(lock)] = 1
+    return watershed(cover, markers, connectivity=1) == 1
+
+
+def _ink_cover(lock: np.ndarray, s: int, links: np.ndarray | None, rgb: np.ndarray):
+    """`(d_in, d_out, cover)` at the working scale `s`: the distances (working px) into and
+    out of `lock`, and how much of each pixel the ink covers, `(plateau − grey) / (plateau
+    − ink)` with the plateau of the pixel's own side of `lock`'s boundary (read
+    `_PLATEAU_PX` deep) and the ink the darkest grey within a stroke's width; 1 on the
+    segments drawn across line gaps (`links`)."""
     grey = rgb.astype(np.float32).mean(axis=2)
     if s > 1:
         grey = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
     d_in = cv2.distanceTransform(lock.astype(np.uint8), cv2.DIST_L2, 5)
     d_out = cv2.distanceTransform((~lock).astype(np.uint8), cv2.DIST_L2, 5)
-    inner = lock & (d_in > r)
-    outer = ~lock & (d_out > r)
     deep = _PLATEAU_PX * s
     sig = 2.0 * s
 
@@ -750,13 +770,67 @@ def _settle_on_line_centre(lock: np.ndarray, regions: _Regions, rgb: np.ndarray)
     low = cv2.erode(grey, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
     # Below 12 grey levels of contrast there is no stroke to centre on (a gap).
     cover = np.clip((side - grey) / np.maximum(side - low, 12.0), 0.0, 1.0)
-    if regions.links is not None:
-        cover = np.where(regions.links, 1.0, cover)
-    markers = np.zeros(lock.shape, np.int32)
-    markers[inner] = 1
-    markers[outer] = 2
-    markers[skeletonize(lock)] = 1
-    return watershed(cover, markers, connectivity=1) == 1
+    if links is not None:
+        cover = np.where(links, 1.0, cover)
+    return d_in, d_out, cover
+
+
+OUTLINED_SUPERSAMPLE = 2
+"""How many times finer than the working scale `_outlined_distance` places the edge of the
+drawing's background (bilinear, so that a stroke's anti-aliased edge is read to a fraction
+of a pixel)."""
+_OUTLINED_MARGIN_PX = 16
+"""How far out of the lock's box (frame px) `_outlined_distance` reads the drawing: past
+a stroke (`MAX_LINE_PX`) and the plateaus' blur (`_ink_cover`, 3σ = 6 px)."""
+OUTLINED_OFFSET_PX = 0.08
+"""How far inside the toon outline's outer edge (the keyframe's mesh grown by the line's
+width) the ½ level of the background's share lies, in frame pixels: the distance is moved
+out by as much. Measured on `fit.recovery`'s 20 toon drawings (`boundary_offset(...,
+outlined=True)`, medians): with it the region's edge lies 0.009 px out at 512² and 0.002
+px in at 256², 0.110 and 0.117 px off on average (the mask's edge 0.257 and 0.274 px from
+the keyframe's closed silhouette: whole pixels); without it 0.07-0.08 px in."""
+
+
+def _outlined_distance(lock: np.ndarray, regions: _Regions, frame: Frame) -> np.ndarray:
+    """`Target.outlined_distance`: the signed distance (frame px) to where the drawing's
+    background begins around `lock` (working scale, on its strokes' middles), to a
+    fraction of a pixel.
+
+    Outside the lock a pixel is a blend of its stroke's ink and the background (the
+    stroke's inner half lies inside the lock), so one minus its ink cover is its share of
+    background; inside, none. That share, resampled finer and cut at ½, is the background;
+    farther than a stroke from the lock, everything is (another lock's strokes are not this
+    one's). A gap the strokes fill has no background: it is shut, as the line art shows it.
+    Worked out in a box around the lock (the plateaus are read up to `_OUTLINED_MARGIN_PX`
+    out); beyond it, from the box's region at whole pixels.
+    """
+    s = regions.scale
+    h, w = frame.rgb.shape[:2]
+    rows, cols = np.nonzero(lock)
+    m = _OUTLINED_MARGIN_PX
+    y0, y1 = max(rows.min() // s - m, 0), min(rows.max() // s + m + 1, h)
+    x0, x1 = max(cols.min() // s - m, 0), min(cols.max() // s + m + 1, w)
+    box = (slice(y0 * s, y1 * s), slice(x0 * s, x1 * s))
+    links = None if regions.links is None else regions.links[box]
+    _, d_out, cover = _ink_cover(lock[box], s, links, frame.rgb[y0:y1, x0:x1])
+    share = np.where(lock[box], 0.0, 1.0 - cover)
+    share[d_out > MAX_LINE_PX * s] = 1.0
+    see_through = frame.background[y0:y1, x0:x1]  # transparent: background, whatever colour
+    if see_through.any():
+        share[np.kron(see_through, np.ones((s, s), bool))] = 1.0
+    k = OUTLINED_SUPERSAMPLE
+    fine = cv2.resize(share.astype(np.float32), None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
+    background = ~ndi.binary_fill_holes(fine <= 0.5)  # holes filled, as the mask's are
+    # From sample centres to the edge between samples: half a sample each way.
+    out = ndi.distance_transform_edt(background) - 0.5
+    into = ndi.distance_transform_edt(~background) - 0.5
+    signed = np.where(background, out, -into) / (k * s)
+    signed = cv2.resize(signed.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    inside = np.zeros((h, w), bool)
+    inside[y0:y1, x0:x1] = signed < 0
+    distance = (ndi.distance_transform_edt(~inside) - 0.5).astype(np.float32)
+    distance[y0:y1, x0:x1] = signed
+    return distance - np.float32(OUTLINED_OFFSET_PX)
 
 
 def _downscale_mask(mask: np.ndarray, scale: int, shape: tuple[int, int]) -> np.ndarray:
@@ -848,7 +922,11 @@ def extract_lock(
         )
     target = target_from_mask(lock, root=root, name=name)
     ink = _downscale_mask(regions.ink, s, (h, w))
-    return replace(target, inner_lines=ink & (target.distance < -INNER_MARGIN_PX))
+    return replace(
+        target,
+        inner_lines=ink & (target.distance < -INNER_MARGIN_PX),
+        outlined_distance=_outlined_distance(big, regions, frame),
+    )
 
 
 def _as_frame(image) -> Frame:

@@ -244,7 +244,9 @@ def iou_of_truth(config: Configuration, target, line) -> float:
     return mask_iou(hard_silhouette(config.topology, truth, data, line.shut), target.mask)
 
 
-def boundary_offset(config: Configuration, target, line) -> tuple[float, float]:
+def boundary_offset(
+    config: Configuration, target, line, outlined: bool = False
+) -> tuple[float, float]:
     """How far the extraction's boundary lies from the drawn keyframe's, in frame pixels,
     as means along the outline: `(mean |offset|, mean signed offset)`, positive outward.
 
@@ -252,7 +254,9 @@ def boundary_offset(config: Configuration, target, line) -> tuple[float, float]:
     fraction of a pixel) against `target`'s mask: the summed difference of their coverage
     over the target contour's length. The mask's whole pixels put a floor of ~¼ px under
     the first (a straight edge at a random offset); the second is what
-    `fit.extract.BOUNDARY_BIAS_PX` says, with `line.bias` 0."""
+    `fit.extract.BOUNDARY_BIAS_PX` says, with `line.bias` 0.
+    `outlined`: the keyframe's mesh grown by the line (`line.grow`, not shrunk back)
+    against the target's outlined region (`Target.outlined_distance`) instead."""
     from fit.loss import LossWeights
     from fit.solve import closed_coverage, make_data
 
@@ -261,8 +265,13 @@ def boundary_offset(config: Configuration, target, line) -> tuple[float, float]:
         target, config.camera, max(target.image_size), truth, LossWeights(),
         b_over_a=float(config.shape.b) / float(config.shape.a), line=line,
     )  # fmt: skip
-    drawn = closed_coverage(config.topology, truth, data, line.shut)
-    difference = target.mask.astype(np.float64) - drawn
+    if outlined:
+        drawn = closed_coverage(config.topology, truth, data, 0.0)
+        extracted = np.clip(0.5 - target.outlined_distance.astype(np.float64), 0.0, 1.0)
+    else:
+        drawn = closed_coverage(config.topology, truth, data, line.shut)
+        extracted = target.mask.astype(np.float64)
+    difference = extracted - drawn
     length = float(np.linalg.norm(np.diff(target.contour, axis=0), axis=1).sum())
     return float(np.abs(difference).sum() / length), float(difference.sum() / length)
 

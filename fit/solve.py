@@ -158,6 +158,16 @@ SOFT_EDGE_LAYERS = 4
 and back faces, the neighbours along it), for `soft_edge_px`."""
 
 
+OUTLINED_EDGE_LAYERS = 2
+"""`soft_edge_px`'s layers where the target's edge is exact (`SolveSettings.outlined`).
+Against the keyframe's own mesh grown by the line as the target (exact, to a fraction of
+a pixel), the loss was least with the target grown by 0.24-0.33 px at σ = 0.1 (bundles
+1, 3, 10 and 12 of `fit.recovery` at 512², the mesh's growth swept; two layers give 0.30,
+`SOFT_EDGE_LAYERS`' four 0.41) and 0.09-0.12 px at σ = 0.02 (0.13; 0.18). With four,
+fitted from their true keyframes, the fits came out 0.16-0.19 px fat (bundle 1) and the
+IoU of the 15 split down to 0.966 (0.981 with two)."""
+
+
 def soft_edge_px(sigma: float, layers: int = SOFT_EDGE_LAYERS) -> float:
     """How far outside a tube's outline SoftRas' product (`model.SilhouetteSettings.union`)
     passes ½ at blur `sigma` (px²): where each of the `layers` triangles there has
@@ -213,22 +223,48 @@ missed `u` carried 2.7-3.4 times the prior terms of the fits from the truth (bun
 (one draw each)."""
 
 
+THOROUGH_SIGMA = 0.1
+"""`σ` (px²) of `thorough_settings`' stages at the frame's resolution: soft enough that
+the loss sees the outlined target's edge between pixel centres (at 0.02 a pixel's `D`
+changes only within ~0.2 px of its centre, so an edge along the grid could sit anywhere
+between two centres at one loss). Fitted from the true keyframes of `fit.recovery`'s 15
+split bundles at 512² (a first version of the outlined target, the edge at four layers;
+the last two stages at this `σ`): `u` within 0.030 (mean 0.014) at σ = 0.02, 0.035
+(0.013) at 0.05, 0.020 (0.010) at 0.1; the ratios within 0.020, 0.043, 0.022. Against an
+exact target (the keyframe's closed silhouette to a fraction of a pixel; bundles 2, 3,
+10), 0.1 with the whole soft edge brought `u` from 0.012-0.024 off (0.02, the edge as
+shipped) to within 0.008 and two of the three bundles' ratios within 0.004, while against
+the same silhouette in whole pixels it moved the ratios farther (0.069 on bundle 3 against
+0.035): the softer `σ` is for a target whose edge is exact."""
+
+
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     """Settings that trade time for accuracy on frames above the stages' 256²
     (`hairfit fit --thorough`): two more stages at the frame's own resolution (up to
-    `THOROUGH_MAX_SIZE`), every `(β, u)` start solved to the end, the least final loss kept
+    `THOROUGH_MAX_SIZE`) at a softer `σ` (`THOROUGH_SIGMA`), fitting the drawing's outlined
+    region where a line is (`SolveSettings.outlined`: where its background begins, to a
+    fraction of a pixel), every `(β, u)` start solved to the end, the least final loss kept
     (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
     offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
     modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
     `SolveSettings` fields (a `line` given keeps its width and placement).
 
     On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
-    ±1e-4 rad, 11 min each: `hairfit bench recovery`'s fits): outline IoU ≥ 0.97 on all 20
-    (min 0.9847-0.9858); of the 15 split, `|Δu|` within 0.03 on all 15 in each draw (max
-    0.028-0.029, bundle 10), `β` within 10° on all 13 observable (max 2.8-4.0°), the ratios
-    within 0.05 on 15, 14, 14 (bundle 3, four children, 0.047, 0.050, 0.051 off: fitted
-    from its true keyframe it ends 0.038 off at a higher loss, so the loss's own minimum
-    lies there); a split bundle's fit median 40 s, compiles included. What each part gave,
+    ±1e-4 rad, 10-12 min each: `hairfit bench recovery`'s fits) every bar is met in every
+    draw: outline IoU ≥ 0.97 on all 20 (min 0.981 each, median 0.987); of the 15 split,
+    `|Δu|` within 0.03 on all 15 (max 0.021, 0.020, 0.017), the ratios within 0.05 on all
+    15 (max 0.039, 0.045, 0.045: bundles 5, 10, 2; bundle 3, four children, 0.032, 0.032,
+    0.029), `β` within 10° on all 13 observable (max 3.8°, 3.9°, 3.6°); a split bundle's
+    fit median 35-47 s, compiles included. Fitted from their true keyframes (one start)
+    the 15 split end within 0.018 of `u` (mean 0.0076) and 0.034 of the ratios (mean
+    0.0086), IoU min 0.981.
+
+    Before the outlined region (the mask fitted, the last two stages at σ = 0.02 with their
+    soft edge left as it is): IoU min 0.9847-0.9858, `|Δu|` max 0.028-0.029 (bundle 10),
+    `β` max 2.8-4.0°, the ratios within 0.05 on 15, 14, 14 (bundle 3 0.047, 0.050, 0.051
+    off, and 0.038 from its true keyframe at a higher loss: the loss's own minimum lay
+    there; from the truth the 15 split came within 0.018 of `u`, mean 0.0084, and 0.038 of
+    the ratios, mean 0.0158); a split fit median 40 s. What each part gave then,
     three draws each: the two stages at 512² and every start solved through (the shipped
     five starts, smoothness 0.5, no bias): `u` on 11, 10, 9 of 15, ratios on 14 each, `β`
     on 13 each, IoU min 0.984-0.985; the bias added: `u` on 13, 10, 11, ratios on 14, 13,
@@ -251,15 +287,17 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     stages = (
         DEFAULT_STAGES[0],
         DEFAULT_STAGES[1],
-        Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[1].steps),
-        Stage(side, DEFAULT_STAGES[-1].sigma, DEFAULT_STAGES[-1].steps),
+        Stage(side, THOROUGH_SIGMA, DEFAULT_STAGES[1].steps),
+        Stage(side, THOROUGH_SIGMA, DEFAULT_STAGES[-1].steps),
     )
     line = dataclasses.replace(kw.pop("line", LineArt()), bias=BOUNDARY_BIAS_PX)
     defaults = dict(
         starts=SolveSettings.starts + THOROUGH_STARTS_MORE,
         weights=LossWeights(smooth=THOROUGH_SMOOTH),
     )
-    return SolveSettings(stages=stages, starts_through=len(stages), line=line, **(defaults | kw))
+    return SolveSettings(
+        stages=stages, starts_through=len(stages), line=line, outlined=True, **(defaults | kw)
+    )
 
 
 def stage_edge_px(stage: Stage, settings: SolveSettings) -> float:
@@ -268,6 +306,8 @@ def stage_edge_px(stage: Stage, settings: SolveSettings) -> float:
     stage's loss has its minimum where the last stage's has."""
     if not settings.soft_edge:
         return 0.0
+    if settings.outlined:  # a target to a fraction of a pixel: each stage's whole edge
+        return soft_edge_px(stage.sigma, OUTLINED_EDGE_LAYERS)
     return soft_edge_px(stage.sigma) - soft_edge_px(settings.stages[-1].sigma)
 
 
@@ -342,6 +382,15 @@ class SolveSettings:
             out. The outline, which the true keyframe matches worse than the fit does
             (bundle 3: loss 0.0031 against 0.0018), pulls the other way (`python -m
             fit.recovery --inner`).
+        outlined: where a line is modelled, fit the drawing's outlined region
+            (`fit.extract.Target.outlined_distance`: where its background begins, to a
+            fraction of a pixel) instead of the mask (whole pixels), and grow every
+            stage's target by its whole soft edge (`stage_edge_px`), the last one's too:
+            with the target's edge exact, the soft silhouette's own ½ lying outside the
+            mesh's is all that is left between them. Part of `thorough_settings` (with
+            `THOROUGH_SIGMA`), whose docstring has what it gave; not of the shipped
+            settings, which are not measured with it (at 256² the mask's IoU is the bar
+            the tests hold them to).
     """
 
     stages: tuple[Stage, ...] = DEFAULT_STAGES
@@ -361,6 +410,7 @@ class SolveSettings:
     soft_edge: bool = True
     starts_through: int | None = None
     inner_steps: int = 0
+    outlined: bool = False
 
     def __post_init__(self):
         if self.solver not in ("bfgs", "lm"):
@@ -484,6 +534,7 @@ def make_data(
     edge: float = 0.0,
     topology: Topology | None = None,
     inner: bool = False,
+    outlined: bool = False,
 ) -> FitData:
     """The `FitData` of `target` at a stage of side `size`.
 
@@ -495,6 +546,8 @@ def make_data(
     is left out); `inner`: fill them from the drawing's inner lines and where `params`
     would draw its children's outlines inside the lock (`inner_line_weight`), where
     `weights.inner` is set and the drawing shows `INNER_LINES_MIN_PX` inner-line pixels.
+    `outlined`: match the drawing's outlined region (`Target.outlined_distance`) instead of
+    the mask, where a line is modelled and the target has one (`SolveSettings.outlined`).
     """
     h, w = target.image_size
     if window:
@@ -506,6 +559,11 @@ def make_data(
     # over the stage's (a frame smaller than `size` is fitted at its own size).
     grow = line.shut + edge * (side if window else w) / wr
     mask, dist = target.mask, target.distance.astype(np.float32)
+    if outlined and line.width > 0 and target.outlined_distance is not None:
+        # The region is the mesh grown by `line.grow` less the bias. Taken for the mask's
+        # edge, which the closing grows by `line.shut` below, it is moved in by as much,
+        # and out by the bias, which the mesh is grown by (as the mask's edge lies out).
+        dist = target.outlined_distance.astype(np.float32) + np.float32(line.shut - line._bias)
     if grow != 0:
         dist = dist - np.float32(grow)  # the signed distance to the grown boundary
         mask = np.clip(0.5 - dist, 0.0, 1.0)  # coverage: the grown edge to a fraction of a pixel
@@ -1190,6 +1248,7 @@ def fit_frame(
             line=settings.line,
             edge=stage_edge_px(stage, settings),
             topology=topology,
+            outlined=settings.outlined,
         )
         solved, capacity[stage.size] = solve_stage(
             topology, batch.params, data, stage, settings, capacity.get(stage.size)
@@ -1221,7 +1280,8 @@ def fit_frame(
         data = make_data(
             target, camera, last.size, params, settings.weights, previous=previous,
             shape0=shape0, shape_free=shape_free, b_over_a=b_over_a, window=crop,
-            line=settings.line, topology=topology, inner=True,
+            line=settings.line, edge=stage_edge_px(last, settings), topology=topology,
+            inner=True, outlined=settings.outlined,
         )  # fmt: skip
         if np.any(np.asarray(data.inner_weight) > 0):
             polish = Stage(last.size, last.sigma, settings.inner_steps)

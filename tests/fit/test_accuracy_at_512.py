@@ -1,5 +1,5 @@
-"""Accuracy item 1 (issue 5) at 512², where the bench meets every bar but one bundle's
-ratios: bundles drawn by OpenGL, extracted and fitted with `fit.solve.thorough_settings`
+"""Accuracy item 1 (issue 5) at 512², where the bench meets every bar in each of its three
+draws: bundles drawn by OpenGL, extracted and fitted with `fit.solve.thorough_settings`
 (`hairfit fit --thorough`), one of the bench's. `hairfit bench recovery` fits all 20,
 three draws; at 256² with the shipped settings the bars are not met (`test_recovery.py`,
 `NOT_YET`).
@@ -17,11 +17,10 @@ SIZE = 512
 BUNDLES = (7,)
 """Four children with `β` observable, so every bar applies (the bench's 20 have the rest:
 with bundle 1 (two children) too, the file took 256 s alone and 471 s in the suite beside
-the other worker, a sixth of the suite's summed time). Not bundle 3 for four: its ratios
-come out 0.047-0.051 off over the bench's three draws (the one bar the bench misses, and
-the loss's own minimum: fitted from the truth they end 0.038 off at a higher loss), too
-near the bar for a check on another machine's round-off. In the three draws 7 (and 1) were
-within 0.011 of `u`, 0.032 of the ratios, 1.3° of `β`, at IoU ≥ 0.989."""
+the other worker, a sixth of the suite's summed time). In the bench's three draws bundle 7
+came within 0.013 of `u`, 0.021 of the ratios, 1.3° of `β`, at IoU 0.986 (with the mask
+fitted instead of the outlined region, `fit.solve.SolveSettings.outlined`: 0.011, 0.032,
+1.3°, ≥ 0.989)."""
 
 
 @pytest.fixture(scope="module")

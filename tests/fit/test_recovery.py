@@ -113,6 +113,24 @@ def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer, drawn):
     assert mean_abs <= 0.30, np.round(offsets, 3)
 
 
+def test_the_outlined_region_is_the_keyframe_grown_by_its_line_to_a_tenth_of_a_pixel(
+    renderer, drawn
+):
+    """`fit.extract.Target.outlined_distance` (what `thorough_settings` fits): where the
+    drawing's background begins, against the keyframe's mesh grown by the toon's line
+    (`boundary_offset(outlined=True)`, no fit). On CI's 8 drawings 0.117 px off on average
+    (median; the mask's edge 0.282 px from its own), 0.005 px out (median; 0.075 px in with
+    `OUTLINED_OFFSET_PX` left out); 0.117 and −0.002 on the bench's 20 at 256², 0.110 and
+    0.009 at 512²."""
+    from fit.recovery import boundary_offset
+
+    line = LineArt(renderer.style.outline_px, outside=True)
+    offsets = [boundary_offset(config, target, line, outlined=True) for config, target in drawn]
+    mean_abs, signed = np.median(offsets, axis=0)
+    assert abs(signed) <= 0.04, np.round(offsets, 3)
+    assert mean_abs <= 0.15, np.round(offsets, 3)
+
+
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
     each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and

@@ -278,14 +278,23 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
 
 
 def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
-    """Above 256² the shipped starts and two more, `LossWeights.smooth` raised, and the
-    extraction's boundary bias in the line model; a line given keeps its width and
-    placement, and a field given overrides the thorough default."""
+    """Above 256² the shipped starts and two more, `LossWeights.smooth` raised, the
+    extraction's boundary bias in the line model, and the outlined region fitted at a
+    softer `σ`; a line given keeps its width and placement, and a field given overrides
+    the thorough default."""
     from fit.extract import BOUNDARY_BIAS_PX
     from fit.loss import LossWeights
-    from fit.solve import THOROUGH_SMOOTH, THOROUGH_STARTS_MORE, LineArt, thorough_settings
+    from fit.solve import (
+        THOROUGH_SIGMA,
+        THOROUGH_SMOOTH,
+        THOROUGH_STARTS_MORE,
+        LineArt,
+        thorough_settings,
+    )
 
     settings = thorough_settings((512, 512), line=LineArt(2.0, outside=True))
+    assert settings.outlined and not SolveSettings().outlined
+    assert [s.sigma for s in settings.stages[-2:]] == [THOROUGH_SIGMA] * 2
     assert settings.starts == SolveSettings.starts + THOROUGH_STARTS_MORE
     assert len(set(settings.starts)) == len(settings.starts)
     assert settings.weights == LossWeights(smooth=THOROUGH_SMOOTH) != LossWeights()
@@ -397,6 +406,57 @@ def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_l
     at_own = make_data(target, cam, max(h, w), params, SMALL.weights, edge=0.5)
     above = make_data(target, cam, 4 * max(h, w), params, SMALL.weights, edge=0.5)
     assert np.array_equal(np.asarray(above.mask), np.asarray(at_own.mask))
+
+
+def test_an_outlined_fit_matches_the_outlined_region_grown_by_each_stages_whole_edge():
+    """`SolveSettings.outlined`: where a line is modelled the loss's target is the
+    drawing's outlined region (`Target.outlined_distance`) grown by the line's bias and the
+    stage's whole soft edge (the last stage's too, at `OUTLINED_EDGE_LAYERS`), matched by
+    the mesh grown by the line; without a line, without the region, or not asked for, the
+    mask grown as before."""
+    from fit.loss import encode
+    from fit.solve import (
+        OUTLINED_EDGE_LAYERS,
+        LineArt,
+        Stage,
+        make_data,
+        soft_edge_px,
+        stage_edge_px,
+    )
+
+    entry = manifest(SYNTHETIC)[1]
+    plain = truth_target(SYNTHETIC, entry)
+    assert plain.outlined_distance is None  # a mask as given: no drawing seen
+    # Any region will do: the mask's own distance moved out by 0.7 px, as a drawing's.
+    outlined_distance = plain.distance - np.float32(0.7)
+    target = dataclasses.replace(plain, outlined_distance=outlined_distance)
+    cam = frame_camera(target.image_size, target.root)
+    params = encode(first_guess(target, cam, children=entry["k"]))
+    h, w = target.image_size
+    line, edge = LineArt(2.0, outside=True, bias=0.1), 0.25
+
+    def coverage(target, line, outlined):
+        data = make_data(
+            target, cam, max(h, w), params, SMALL.weights, line=line, edge=edge,
+            outlined=outlined,
+        )  # fmt: skip
+        assert data.grow == pytest.approx(line.grow)  # the mesh grown as before
+        return np.asarray(data.mask)
+
+    expected = np.clip(0.5 - (outlined_distance - 0.1 - edge), 0.0, 1.0)
+    np.testing.assert_allclose(coverage(target, line, True), expected, atol=1e-6)
+    from_mask = np.clip(0.5 - (plain.distance - line.shut - edge), 0.0, 1.0)
+    np.testing.assert_allclose(coverage(target, line, False), from_mask, atol=1e-6)
+    np.testing.assert_allclose(coverage(plain, line, True), from_mask, atol=1e-6)
+    bare = np.clip(0.5 - (plain.distance - edge), 0.0, 1.0)
+    np.testing.assert_allclose(coverage(target, LineArt(), True), bare, atol=1e-6)
+
+    stages = (Stage(128, 0.3, 1), Stage(512, 0.1, 1))
+    settings = SolveSettings(stages=stages, outlined=True)
+    for stage in stages:
+        whole = soft_edge_px(stage.sigma, OUTLINED_EDGE_LAYERS)
+        assert stage_edge_px(stage, settings) == pytest.approx(whole) and whole > 0.1
+    assert stage_edge_px(stages[-1], dataclasses.replace(settings, outlined=False)) == 0.0
 
 
 def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
