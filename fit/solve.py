@@ -368,7 +368,8 @@ class SolveSettings:
             `fit.loss.inner_line_residuals`), from the solve's result turned as the inner
             lines say (`orient_in_depth`); 0 (the default), or `weights.inner` 0, leaves
             it out. Not part of any shipped settings. On `fit.recovery`'s bundle 3 at 512²
-            (`thorough_settings`, four children, `β` −35°, its ratios the one bar missed)
+            (`thorough_settings` as they were before `outlined`, four children, `β` −35°,
+            its ratios then the one bar missed)
             300 steps at `inner` 2 brought the ratio error from 0.047, 0.050, 0.051 to
             0.046, 0.048, 0.049 over three draws (0.034 from its true keyframe), at IoU
             0.984-0.985 against 0.990, ~40 s more a fit. On all 20 (`python -m
