@@ -801,7 +801,7 @@ def _outlined_distance(lock: np.ndarray, regions: _Regions, frame: Frame) -> np.
     background; inside, none. That share, resampled finer and cut at ½, is the background;
     farther than a stroke from the lock, everything is (another lock's strokes are not this
     one's). A gap the strokes fill has no background: it is shut, as the line art shows it.
-    Worked out in a box around the lock (the plateaus are read up to `_OUTLINED_MARGIN_PX`
+    (Transparent pixels are white by now, `load_frame`: background too.) Worked out in a box around the lock (the plateaus are read up to `_OUTLINED_MARGIN_PX`
     out); beyond it, from the box's region at whole pixels.
     """
     s = regions.scale
@@ -815,9 +815,6 @@ def _outlined_distance(lock: np.ndarray, regions: _Regions, frame: Frame) -> np.
     _, d_out, cover = _ink_cover(lock[box], s, links, frame.rgb[y0:y1, x0:x1])
     share = np.where(lock[box], 0.0, 1.0 - cover)
     share[d_out > MAX_LINE_PX * s] = 1.0
-    see_through = frame.background[y0:y1, x0:x1]  # transparent: background, whatever colour
-    if see_through.any():
-        share[np.kron(see_through, np.ones((s, s), bool))] = 1.0
     k = OUTLINED_SUPERSAMPLE
     fine = cv2.resize(share.astype(np.float32), None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
     background = ~ndi.binary_fill_holes(fine <= 0.5)  # holes filled, as the mask's are

@@ -329,6 +329,8 @@ def test_rgba_transparent_background_and_grey(tmp_path):
     assert frame.background.sum() == (alpha == 0).sum()
     t = extract_lock(frame, seed=(64, 40))
     assert mask_iou(t.mask, truth(m, size)) >= 0.9
+    outlined = t.outlined_distance < 0  # the lock with its strokes' outer half: none here
+    assert not (outlined & frame.background).any() and mask_iou(outlined, t.mask) >= 0.9
     with pytest.raises(HairfitError, match="transparent background"):
         extract_lock(frame, seed=(5, 100))
     Image.fromarray(rgb).convert("L").save(tmp_path / "g.png")
