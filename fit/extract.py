@@ -801,8 +801,9 @@ def _outlined_distance(lock: np.ndarray, regions: _Regions, frame: Frame) -> np.
     background; inside, none. That share, resampled finer and cut at ½, is the background;
     farther than a stroke from the lock, everything is (another lock's strokes are not this
     one's). A gap the strokes fill has no background: it is shut, as the line art shows it.
-    (Transparent pixels are white by now, `load_frame`: background too.) Worked out in a box around the lock (the plateaus are read up to `_OUTLINED_MARGIN_PX`
-    out); beyond it, from the box's region at whole pixels.
+    Transparent pixels are white by now (`load_frame`): background too. Worked out in a box
+    around the lock (the plateaus read up to `_OUTLINED_MARGIN_PX` out); beyond it, from
+    the box's region at whole pixels.
     """
     s = regions.scale
     h, w = frame.rgb.shape[:2]
