@@ -12,9 +12,10 @@ one entry a draw:
 - `iou_min`, `u_error_max`, `ratio_error_max`, `beta_error_deg_max`: the worst of each;
 - `seconds_median`: a split bundle's fit, compiles included.
 
-About 11 minutes a draw on the 2-core CPU. CI fits two of the bundles the same way
-(`tests/fit/test_accuracy_at_512.py`) and eight at 256² with the shipped settings
-(`tests/fit/test_recovery.py`); `hairfit bench fit` reports the 256² recovery, one draw.
+About 11 minutes a draw on the 2-core CPU. CI fits one of the bundles the same way
+(`tests/fit/test_accuracy_at_512.py`), and at 256² eight with the shipped settings and
+three with the thorough ones (`tests/fit/test_recovery.py`); `hairfit bench fit` reports
+the 256² recovery with the shipped settings, one draw.
 """
 
 from __future__ import annotations

@@ -157,7 +157,7 @@ def fit(
     thorough: bool = typer.Option(
         False,
         "--thorough",
-        help="frames above 256 px: two more stages at the frame's resolution (up to 512 px), "
+        help="two more stages at the frame's resolution (up to 512 px), "
         "two more starts, each solved to the end on the first frame, straighter child "
         "offsets, the extraction's boundary bias modelled and, with --line-width, the "
         "drawing's outlined region fitted to a fraction of a pixel (slower, closer)",

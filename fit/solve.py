@@ -111,8 +111,8 @@ class LineArt:
             `thorough_settings` puts it in. Modelled, the fits match the drawings' outlines
             closer, and from their true keyframes at 512² `fit.recovery`'s three- and
             four-child bundles put the split 0.002 late on average instead of 0.010 (up to
-            0.020 instead of 0.028). At 512² it is one part of `thorough_settings` (whose
-            docstring has what each part gave). At 256² with the shipped settings it did
+            0.020 instead of 0.028). It is one part of `thorough_settings` (whose docstring
+            has what each part gave). At 256² with the shipped settings it did
             not bring the fits from the first guess closer (three draws of the 20; `u`
             within 0.03 of 15 split, ratios within 0.05, `β` within 10° of 13): `u` on 4,
             6, 4 (8, 6, 7 without), ratios on 6 each (6, 7, 6), `β` on 8, 7, 6 (8 each),
@@ -239,8 +239,8 @@ the same silhouette in whole pixels it moved the ratios farther (0.069 on bundle
 
 
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
-    """Settings that trade time for accuracy on frames above the stages' 256²
-    (`hairfit fit --thorough`): two more stages at the frame's own resolution (up to
+    """Settings that trade time for accuracy (`hairfit fit --thorough`): two more stages
+    at the frame's own resolution (up to
     `THOROUGH_MAX_SIZE`) at a softer `σ` (`THOROUGH_SIGMA`), fitting the drawing's outlined
     region where a line is (`SolveSettings.outlined`: where its background begins, to a
     fraction of a pixel), every `(β, u)` start solved to the end, the least final loss kept
@@ -275,15 +275,28 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     the truth). In the first three stages `β` and `u` barely move from their starts, so the
     start nearest the truth decides; both added starts reach its basin there. The shipped
     settings on the same drawings (one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on
-    10. At 256² the stages and starts (every start to the end, one more 256² stage) were no
-    closer (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963), the bias alone farther
+    10.
+
+    At 256² (a child 3-8 px wide under a 2 px line; `python -m fit.recovery --thorough
+    [--shift=±1e-4]`, three draws) they bring `β` within 10° on all 13 observable in each
+    draw (max 8.7°, 6.1°, 8.6°; median 1.5-2.0°), the ratios within 0.05 on 13, 10, 13 of
+    the 15 split (max 0.15-0.25), `u` within 0.03 on 8, 9, 9 (median 0.018-0.025, max
+    0.063-0.070), the IoU to 0.97 on 17, 17, 16 of 20 (min 0.956-0.958, median 0.980); a
+    split fit median 22-30 s. The shipped settings there (three draws, `tests/fit/
+    test_recovery.py`' `NOT_YET`): `β` on 8 (max 21-35°), the ratios on 6-7 (max
+    0.22-0.25), `u` on 6-8 (max 0.11-0.23), the IoU on 17-18 (min 0.952-0.964), ~5 s.
+    Before the outlined region the thorough stages and starts were no closer at 256²
+    (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963), the bias alone farther
     (`LineArt.bias`), and the smoothness at 2 alone too (one draw: `u` on 3, ratios on 6,
-    `β` on 7, against 8, 6, 8 shipped; IoU min 0.967 against 0.952-0.964), so frames up
-    to 256² get the shipped settings.
+    `β` on 7). Fitted from the true keyframes (one draw) the 15 split end within 0.03 of
+    `u` on 13 (shipped 9) and 0.05 of the ratios on 14 (13): the loss's minimum lies
+    nearer the truth, and the fits from the guess miss it in other basins. The last two
+    stages at twice the frame's resolution (the target resampled linearly; tried, not
+    kept): from the truth `u` came closer on bundles 2 and 7 (0.066 → 0.008, 0.059 →
+    0.003), from the guess mixed (the first 14 bundles, one draw: `u` on 7 of 10 against
+    5, `β` on 7 of 8 against 8, the ratios and IoU alike) at 47-134 s a split fit.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
-    if side <= DEFAULT_STAGES[-1].size:
-        return SolveSettings(**kw)
     stages = (
         DEFAULT_STAGES[0],
         DEFAULT_STAGES[1],

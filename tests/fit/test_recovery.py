@@ -26,7 +26,7 @@ from fit.recovery import (
     summary,
     true_params,
 )
-from fit.solve import LineArt, SolveSettings, Stage
+from fit.solve import LineArt, SolveSettings, Stage, thorough_settings
 
 CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
@@ -202,7 +202,6 @@ def test_the_recovery_models_the_bias_the_settings_give_unless_told(renderer, mo
     """`recover` fits with the drawing's line (the toon's width, outside the shape) and the
     settings' `LineArt.bias` (`thorough_settings`' 0.1), or `line_bias` where given."""
     import fit.solve as solve
-    from fit.solve import thorough_settings
 
     class Fitted(Exception):
         pass
@@ -323,6 +322,28 @@ def test_recovered_split_axis_where_observable(recoveries):
     observable = [r for r in recoveries if r.beta_observable]
     assert len(observable) >= 3
     assert not misses(recoveries)["beta"]
+
+
+THOROUGH_BUNDLES = (1, 2, 3)
+"""The first split bundle of each `q` (2, 3, 4), all with `β` observable."""
+
+
+@pytest.fixture(scope="module")
+def thorough_recoveries(renderer):
+    configs = bench_configurations(SIZE, max(THOROUGH_BUNDLES) + 1)
+    settings = thorough_settings((SIZE, SIZE))
+    return {k: recover(configs[k], renderer, settings) for k in THOROUGH_BUNDLES}
+
+
+def test_a_thorough_fit_at_256_recovers_the_split_axis(thorough_recoveries):
+    """`fit.solve.thorough_settings` at 256² (`hairfit fit --thorough`): `β` within 10° on
+    all 13 observable of the bench's 20 in each of three draws (max 8.7°, 6.1°, 8.6°; at most
+    3.9° on these three), where the shipped fits leave bundle 1 13-27° off in five of six draws
+    (above). Not the other bars: `u` within 0.03 on 8-9 of the 15 split, the ratios within
+    0.05 on 10-13, the IoU at 0.97 on 16-17 of 20 (`fit.solve.thorough_settings`)."""
+    assert sorted(r.children for r in thorough_recoveries.values()) == [2, 3, 4]
+    assert all(r.beta_observable for r in thorough_recoveries.values())
+    assert not misses(thorough_recoveries)["beta"]
 
 
 def made_recovery(children: int, **kw) -> Recovery:

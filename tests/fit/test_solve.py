@@ -266,11 +266,10 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
 def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_through():
     from fit.solve import DEFAULT_STAGES, THOROUGH_MAX_SIZE, thorough_settings
 
-    for side in (200, 256):  # measured no closer there: the shipped settings
-        assert thorough_settings((side, side), solver="lm") == SolveSettings(solver="lm")
-    for side, finest in ((300, 300), (512, 512), (1080, THOROUGH_MAX_SIZE)):
+    for side, finest in ((200, 200), (256, 256), (300, 300), (512, 512), (1080, THOROUGH_MAX_SIZE)):
         settings = thorough_settings((side, side // 2), solver="lm")
         assert [s.size for s in settings.stages[-2:]] == [finest, finest]
+        assert settings != SolveSettings(solver="lm")
         assert settings.stages[:2] == DEFAULT_STAGES[:2]
         assert settings.starts_through == len(settings.stages) and settings.solver == "lm"
     with pytest.raises(ValueError, match="starts_through"):
@@ -278,7 +277,7 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
 
 
 def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
-    """Above 256² the shipped starts and two more, `LossWeights.smooth` raised, the
+    """The shipped starts and two more, `LossWeights.smooth` raised, the
     extraction's boundary bias in the line model, and the outlined region fitted at a
     softer `σ`; a line given keeps its width and placement, and a field given overrides
     the thorough default."""
