@@ -14,7 +14,7 @@ one entry a draw:
 
 About 11 minutes a draw on the 2-core CPU. CI fits one of the bundles the same way
 (`tests/fit/test_accuracy_at_512.py`), and at 256² eight with the shipped settings and
-three with the thorough ones (`tests/fit/test_recovery.py`); `hairfit bench fit` reports
+one with the thorough ones (`tests/fit/test_recovery.py`); `hairfit bench fit` reports
 the 256² recovery with the shipped settings, one draw.
 """
 

@@ -324,26 +324,27 @@ def test_recovered_split_axis_where_observable(recoveries):
     assert not misses(recoveries)["beta"]
 
 
-THOROUGH_BUNDLES = (1, 2, 3)
-"""The first split bundle of each `q` (2, 3, 4), all with `β` observable."""
+THOROUGH_BUNDLE = 1
+"""Two children, `β` −39° (one fit: three, one per `q`, added 3.6 min to the suite)."""
 
 
 @pytest.fixture(scope="module")
-def thorough_recoveries(renderer):
-    configs = bench_configurations(SIZE, max(THOROUGH_BUNDLES) + 1)
-    settings = thorough_settings((SIZE, SIZE))
-    return {k: recover(configs[k], renderer, settings) for k in THOROUGH_BUNDLES}
+def thorough_recovery(renderer):
+    config = bench_configurations(SIZE, THOROUGH_BUNDLE + 1)[THOROUGH_BUNDLE]
+    return recover(config, renderer, thorough_settings((SIZE, SIZE)))
 
 
-def test_a_thorough_fit_at_256_recovers_the_split_axis(thorough_recoveries):
-    """`fit.solve.thorough_settings` at 256² (`hairfit fit --thorough`): `β` within 10° on
-    all 13 observable of the bench's 20 in each of three draws (max 8.7°, 6.1°, 8.6°; at most
-    3.9° on these three), where the shipped fits leave bundle 1 13-27° off in five of six draws
-    (above). Not the other bars: `u` within 0.03 on 8-9 of the 15 split, the ratios within
-    0.05 on 10-13, the IoU at 0.97 on 16-17 of 20 (`fit.solve.thorough_settings`)."""
-    assert sorted(r.children for r in thorough_recoveries.values()) == [2, 3, 4]
-    assert all(r.beta_observable for r in thorough_recoveries.values())
-    assert not misses(thorough_recoveries)["beta"]
+def test_a_thorough_fit_at_256_recovers_the_split_axis_ratios_and_outline(thorough_recovery):
+    """`fit.solve.thorough_settings` at 256² (`hairfit fit --thorough`), on the bundle whose
+    `β` the shipped fits leave 13-27° off in five of six draws (above): in each of three
+    draws `β` 0.2°, 2.0°, 1.6° off, the ratios 0.008, 0.035, 0.005, IoU 0.981, 0.979, 0.980
+    (`u` 0.012, 0.050, 0.014: not asserted). Over the bench's 20 `β` within 10° on all 13
+    observable in each draw (max 8.7°, 6.1°, 8.6°); not the other bars: `u` within 0.03 on
+    8-9 of the 15 split, the ratios within 0.05 on 10-13, the IoU at 0.97 on 16-17 of 20."""
+    r = thorough_recovery
+    assert r.children == 2 and r.beta_observable
+    off = misses({THOROUGH_BUNDLE: r})
+    assert not off["beta"] and not off["ratios"] and not off["iou"], off
 
 
 def made_recovery(children: int, **kw) -> Recovery:
