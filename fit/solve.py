@@ -240,10 +240,10 @@ the same silhouette in whole pixels it moved the ratios farther (0.069 on bundle
 
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     """Settings that trade time for accuracy (`hairfit fit --thorough`): two more stages
-    at the frame's own resolution (up to
-    `THOROUGH_MAX_SIZE`) at a softer `σ` (`THOROUGH_SIGMA`), fitting the drawing's outlined
-    region where a line is (`SolveSettings.outlined`: where its background begins, to a
-    fraction of a pixel), every `(β, u)` start solved to the end, the least final loss kept
+    at the frame's own resolution (up to `THOROUGH_MAX_SIZE`) at a softer `σ`
+    (`THOROUGH_SIGMA`), fitting the drawing's outlined region where a line is
+    (`SolveSettings.outlined`: where its background begins, to a fraction of a pixel),
+    every `(β, u)` start solved to the end, the least final loss kept
     (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
     offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
     modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
@@ -281,10 +281,12 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     [--shift=±1e-4]`, three draws) they bring `β` within 10° on all 13 observable in each
     draw (max 8.7°, 6.1°, 8.6°; median 1.5-2.0°), the ratios within 0.05 on 13, 10, 13 of
     the 15 split (max 0.15-0.25), `u` within 0.03 on 8, 9, 9 (median 0.018-0.025, max
-    0.063-0.070), the IoU to 0.97 on 17, 17, 16 of 20 (min 0.956-0.958, median 0.980); a
-    split fit median 22-30 s. The shipped settings there (three draws, `tests/fit/
-    test_recovery.py`' `NOT_YET`): `β` on 8 (max 21-35°), the ratios on 6-7 (max
-    0.22-0.25), `u` on 6-8 (max 0.11-0.23), the IoU on 17-18 (min 0.952-0.964), ~5 s.
+    0.063-0.070), the IoU to 0.97 on 12, 12, 11 of the 15 split and all 5 unsplit (min
+    0.956-0.958, median 0.980; bundles 2, 6 and 11 below in each, 11's own keyframe
+    scoring 0.964 against the extraction); a split fit median 22-30 s. The shipped
+    settings there (three draws each, `tests/fit/test_recovery.py`' `NOT_YET` and
+    `LineArt.bias`): `β` on 6-8 (max 21-35°), the ratios on 6-7 (max 0.22-0.25), `u` on
+    6-8 (max 0.11-0.23), the IoU on 12-13 of the 15 split (min 0.952-0.964), ~5 s a fit.
     Before the outlined region the thorough stages and starts were no closer at 256²
     (`u` on 4, ratios on 5, `β` on 9, IoU min 0.963), the bias alone farther
     (`LineArt.bias`), and the smoothness at 2 alone too (one draw: `u` on 3, ratios on 6,

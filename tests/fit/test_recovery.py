@@ -340,7 +340,7 @@ def test_a_thorough_fit_at_256_recovers_the_split_axis_ratios_and_outline(thorou
     draws `β` 0.2°, 2.0°, 1.6° off, the ratios 0.008, 0.035, 0.005, IoU 0.981, 0.979, 0.980
     (`u` 0.012, 0.050, 0.014: not asserted). Over the bench's 20 `β` within 10° on all 13
     observable in each draw (max 8.7°, 6.1°, 8.6°); not the other bars: `u` within 0.03 on
-    8-9 of the 15 split, the ratios within 0.05 on 10-13, the IoU at 0.97 on 16-17 of 20."""
+    8-9 of the 15 split, the ratios within 0.05 on 10-13, the IoU at 0.97 on 11-12."""
     r = thorough_recovery
     assert r.children == 2 and r.beta_observable
     off = misses({THOROUGH_BUNDLE: r})
