@@ -247,7 +247,9 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
     offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
     modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
-    `SolveSettings` fields (a `line` given keeps its width and placement).
+    `SolveSettings` fields (a `line` given keeps its width and placement; told there is no
+    line, `LineArt(0)`, frames up to 256² get the shipped settings and larger ones the mask
+    at the shipped `σ`, unmeasured without a line).
 
     On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
     ±1e-4 rad, 10-12 min each: `hairfit bench recovery`'s fits) every bar is met in every
@@ -299,19 +301,33 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     5, `β` on 7 of 8 against 8, the ratios and IoU alike) at 47-134 s a split fit.
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
+    line = kw.pop("line", None)
+    told_no_line = line is not None and line.width <= 0
+    if told_no_line and side <= DEFAULT_STAGES[-1].size:
+        # A mask's whole pixels, no outlined region: on the shipped 256² sequence (8 frames,
+        # no line) these settings fitted every frame looser (mean IoU 0.954, min 0.920,
+        # against 0.966 and 0.944 shipped), so there the shipped settings stay.
+        return SolveSettings(line=line, **kw)
+    # Without a line there is no outlined region, and σ = 0.1 on whole pixels moved the
+    # fits farther (`THOROUGH_SIGMA`): the mask at the shipped σ, as before the region.
+    sigma = DEFAULT_STAGES[-1].sigma if told_no_line else THOROUGH_SIGMA
     stages = (
         DEFAULT_STAGES[0],
         DEFAULT_STAGES[1],
-        Stage(side, THOROUGH_SIGMA, DEFAULT_STAGES[1].steps),
-        Stage(side, THOROUGH_SIGMA, DEFAULT_STAGES[-1].steps),
+        Stage(side, sigma, DEFAULT_STAGES[1].steps),
+        Stage(side, sigma, DEFAULT_STAGES[-1].steps),
     )
-    line = dataclasses.replace(kw.pop("line", LineArt()), bias=BOUNDARY_BIAS_PX)
+    line = dataclasses.replace(line or LineArt(), bias=BOUNDARY_BIAS_PX)
     defaults = dict(
         starts=SolveSettings.starts + THOROUGH_STARTS_MORE,
         weights=LossWeights(smooth=THOROUGH_SMOOTH),
     )
     return SolveSettings(
-        stages=stages, starts_through=len(stages), line=line, outlined=True, **(defaults | kw)
+        stages=stages,
+        starts_through=len(stages),
+        line=line,
+        outlined=not told_no_line,
+        **(defaults | kw),
     )
 
 

@@ -276,6 +276,20 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
         SolveSettings(starts_through=0)
 
 
+def test_thorough_settings_told_there_is_no_line_fit_the_mask_at_the_shipped_sigma():
+    """Without a line there is no outlined region: up to 256² the shipped settings (the
+    thorough ones fitted the shipped sequence looser), above it the mask at σ 0.02."""
+    from fit.solve import DEFAULT_STAGES, THOROUGH_SIGMA, LineArt, thorough_settings
+
+    bare = LineArt()
+    assert thorough_settings((256, 256), line=bare) == SolveSettings(line=bare)
+    larger = thorough_settings((512, 512), line=bare)
+    assert not larger.outlined and larger.starts_through == len(larger.stages)
+    assert [s.sigma for s in larger.stages[-2:]] == [DEFAULT_STAGES[-1].sigma] * 2
+    drawn = thorough_settings((256, 256), line=LineArt(2.0))
+    assert drawn.outlined and [s.sigma for s in drawn.stages[-2:]] == [THOROUGH_SIGMA] * 2
+
+
 def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
     """The shipped starts and two more, `LossWeights.smooth` raised, the
     extraction's boundary bias in the line model, and the outlined region fitted at a
