@@ -247,9 +247,10 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
     offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
     modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
-    `SolveSettings` fields (a `line` given keeps its width and placement; told there is no
-    line, `LineArt(0)`, frames up to 256² get the shipped settings and larger ones the mask
-    at the shipped `σ`, unmeasured without a line).
+    `SolveSettings` fields (a `line` given keeps its width and placement). Up to 256² only
+    a line drawn outside the shape (toon renders; or none given, as `fit.recovery`'s) gets
+    them, other frames there the shipped settings; above 256², told there is no line
+    (`LineArt(0)`), the mask is fitted at the shipped `σ` (unmeasured without a line).
 
     On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
     ±1e-4 rad, 10-12 min each: `hairfit bench recovery`'s fits) every bar is met in every
@@ -303,10 +304,13 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     side = min(max(image_size), THOROUGH_MAX_SIZE)
     line = kw.pop("line", None)
     told_no_line = line is not None and line.width <= 0
-    if told_no_line and side <= DEFAULT_STAGES[-1].size:
-        # A mask's whole pixels, no outlined region: on the shipped 256² sequence (8 frames,
-        # no line) these settings fitted every frame looser (mean IoU 0.954, min 0.920,
-        # against 0.966 and 0.944 shipped), so there the shipped settings stay.
+    toon = line is None or (line.width > 0 and line.outside)
+    if side <= DEFAULT_STAGES[-1].size and not toon:
+        # Measured closer at 256² only on toon renders (a line outside the shape, the
+        # outlined region calibrated on them). On the shipped 256² sequence (8 frames)
+        # these settings fitted every frame looser: against its true masks mean IoU 0.948
+        # (min 0.922) without a line and 0.944 (0.917) with a 2 px centred one, against
+        # 0.957 (0.936) and 0.960 (0.941) shipped. There the shipped settings stay.
         return SolveSettings(line=line, **kw)
     # Without a line there is no outlined region, and σ = 0.1 on whole pixels moved the
     # fits farther (`THOROUGH_SIGMA`): the mask at the shipped σ, as before the region.

@@ -276,18 +276,21 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
         SolveSettings(starts_through=0)
 
 
-def test_thorough_settings_told_there_is_no_line_fit_the_mask_at_the_shipped_sigma():
-    """Without a line there is no outlined region: up to 256² the shipped settings (the
-    thorough ones fitted the shipped sequence looser), above it the mask at σ 0.02."""
+def test_thorough_settings_up_to_256_are_for_toon_renders_and_without_a_line_fit_the_mask():
+    """Up to 256² only a line outside the shape (toon renders) gets the thorough settings:
+    the shipped sequence, with no line or a centred one, was fitted looser by them. Without
+    a line there is no outlined region: above 256² the mask at the shipped σ."""
     from fit.solve import DEFAULT_STAGES, THOROUGH_SIGMA, LineArt, thorough_settings
 
-    bare = LineArt()
-    assert thorough_settings((256, 256), line=bare) == SolveSettings(line=bare)
-    larger = thorough_settings((512, 512), line=bare)
+    for line in (LineArt(), LineArt(2.0)):
+        assert thorough_settings((256, 256), line=line) == SolveSettings(line=line)
+    toon = thorough_settings((256, 256), line=LineArt(2.0, outside=True))
+    assert toon.outlined and [s.sigma for s in toon.stages[-2:]] == [THOROUGH_SIGMA] * 2
+    larger = thorough_settings((512, 512), line=LineArt())
     assert not larger.outlined and larger.starts_through == len(larger.stages)
     assert [s.sigma for s in larger.stages[-2:]] == [DEFAULT_STAGES[-1].sigma] * 2
-    drawn = thorough_settings((256, 256), line=LineArt(2.0))
-    assert drawn.outlined and [s.sigma for s in drawn.stages[-2:]] == [THOROUGH_SIGMA] * 2
+    centred = thorough_settings((512, 512), line=LineArt(2.0))
+    assert centred.outlined and centred.line.width == 2.0 and not centred.line.outside
 
 
 def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
