@@ -280,7 +280,7 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     settings on the same drawings (one draw): IoU min 0.971, `β` on 6, ratios on 9, `u` on
     10.
 
-    At 256² (a child 3-8 px wide under a 2 px line; `python -m fit.recovery --thorough
+    At 256² on toon renders (a child 3-8 px wide under a 2 px line; `fit.recovery --thorough
     [--shift=±1e-4]`, three draws) they bring `β` within 10° on all 13 observable in each
     draw (max 8.7°, 6.1°, 8.6°; median 1.5-2.0°), the ratios within 0.05 on 13, 10, 13 of
     the 15 split (max 0.15-0.25), `u` within 0.03 on 8, 9, 9 (median 0.018-0.025, max
