@@ -214,10 +214,17 @@ def fit(
         targets.append(target)
     init_kf = load_keyframes(init) if init is not None else None
     line = solve.LineArt(line_width, outside=line_outside)
+    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
     if thorough:
+        shipped = settings
         settings = solve.thorough_settings(targets[0].image_size, solver=solver, line=line)
-    else:
-        settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
+        if settings == shipped:  # said, so that the flag is not silently a no-op
+            typer.echo(
+                "hairfit: --thorough: frames up to 256 px are fitted with the shipped settings "
+                "unless their line is drawn outside the shape (--line-outside, toon renders): "
+                "on drawn frames the thorough ones fitted looser",
+                err=True,
+            )
     scores = None
     if q == "auto":
         estimate = estimate_children(targets)

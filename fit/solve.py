@@ -310,7 +310,12 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
         # outlined region calibrated on them). On the shipped 256² sequence (8 frames)
         # these settings fitted every frame looser: against its true masks mean IoU 0.948
         # (min 0.922) without a line and 0.944 (0.917) with a 2 px centred one, against
-        # 0.957 (0.936) and 0.960 (0.941) shipped. There the shipped settings stay.
+        # 0.957 (0.936) and 0.960 (0.941) shipped. There the shipped settings stay. Part by
+        # part (the 2 px line, one part changed at a time; ±0.004 between draws): the
+        # stages and starts alone fit as shipped (0.959) at 1.5× the time; the outlined
+        # region costs 0.006-0.008 (a drawn line's width varies along it, ±35% here, and
+        # the region's edge with it), the 0.1 px bias 0.003, the smoothness at 2 0.007:
+        # the three parts calibrated on toon renders.
         return SolveSettings(line=line, **kw)
     # Without a line there is no outlined region, and σ = 0.1 on whole pixels moved the
     # fits farther (`THOROUGH_SIGMA`): the mask at the shipped σ, as before the region.

@@ -1,8 +1,9 @@
 """Accuracy item 1 (issue 5) at 512², where the bench meets every bar in each of its three
 draws: bundles drawn by OpenGL, extracted and fitted with `fit.solve.thorough_settings`
 (`hairfit fit --thorough`), one of the bench's. `hairfit bench recovery` fits all 20,
-three draws; at 256² with the shipped settings the bars are not met (`test_recovery.py`,
-`NOT_YET`).
+three draws. At 256² the drawing itself is too coarse for the IoU bar (the last test: a
+drawn keyframe scores below it against its own extraction), and the shipped settings there
+miss the other bars too (`test_recovery.py`, `NOT_YET`).
 
 A file of its own, named to be collected first: the two pytest workers (`--dist loadfile`)
 take files in order, so the longest (a 512² fit, ~2 min alone) starts first and the rest of
@@ -10,8 +11,17 @@ the suite fills the other worker."""
 
 import pytest
 
-from fit.recovery import bench_configurations, misses, recover
-from fit.solve import thorough_settings
+from fit.extract import BOUNDARY_BIAS_PX
+from fit.recovery import (
+    IOU_BAR,
+    bench_configurations,
+    extract_drawing,
+    iou_of_truth,
+    misses,
+    recover,
+    render,
+)
+from fit.solve import LineArt, thorough_settings
 
 SIZE = 512
 BUNDLES = (7,)
@@ -24,16 +34,19 @@ fitted instead of the outlined region, `fit.solve.SolveSettings.outlined`: 0.011
 
 
 @pytest.fixture(scope="module")
-def recoveries():
+def renderer():
     from fit._toon import ToonRenderer
 
     renderer = ToonRenderer()
-    try:
-        configs = bench_configurations(SIZE, max(BUNDLES) + 1)
-        settings = thorough_settings((SIZE, SIZE))
-        return {k: recover(configs[k], renderer, settings) for k in BUNDLES}
-    finally:
-        renderer.release()
+    yield renderer
+    renderer.release()
+
+
+@pytest.fixture(scope="module")
+def recoveries(renderer):
+    configs = bench_configurations(SIZE, max(BUNDLES) + 1)
+    settings = thorough_settings((SIZE, SIZE))
+    return {k: recover(configs[k], renderer, settings) for k in BUNDLES}
 
 
 def test_the_bundles_are_split_with_their_split_axis_observable(recoveries):
@@ -55,3 +68,17 @@ def test_recovered_ratios(recoveries):
 
 def test_recovered_split_axis_where_observable(recoveries):
     assert not misses(recoveries)["beta"]
+
+
+def test_at_256_a_drawn_keyframe_itself_misses_the_iou_bar_and_at_512_it_does_not(renderer):
+    """Why item 1 is checked at 512²: at 256² bundle 11 (four children under a 2 px line)
+    drawn and extracted scores IoU 0.958 against its extraction as
+    its own fit (0.964 with the boundary bias modelled), so no fit true to the keyframe
+    reaches the bar there; at 512² it scores 0.981 (0.986), and the bench's 20 drawn
+    keyframes 0.980-0.995 (0.986-0.997), against 0.958-0.992 (0.964-0.994) at 256²."""
+    line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
+    scores = {}
+    for size in (256, SIZE):
+        config = bench_configurations(size, 12)[11]
+        scores[size] = iou_of_truth(config, extract_drawing(config, render(config, renderer)), line)
+    assert scores[256] < IOU_BAR <= scores[SIZE] - 0.01, scores

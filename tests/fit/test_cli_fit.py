@@ -91,3 +91,21 @@ def test_thorough_reaches_the_fit(tmp_path, capsys, monkeypatch):
     assert asked == [((256, 256), "bfgs")]
     (row,) = json.loads(stdout)["frames"]
     assert row["iou"] >= 0.92
+    assert "--thorough" not in err
+
+
+def test_thorough_says_when_it_keeps_the_shipped_settings(tmp_path, capsys, monkeypatch):
+    """Where `thorough_settings` hands back the shipped settings (a drawn frame up to 256²),
+    the command says so rather than ignore the flag in silence."""
+    monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
+    monkeypatch.setattr(solve, "thorough_settings", lambda size, **kw: solve.SolveSettings(
+        stages=solve.DEFAULT_STAGES, **kw
+    ))  # fmt: skip
+    frame = str(SYNTHETIC / "lock_000.png")
+    mask = str(SYNTHETIC / "lock_000_mask.png")
+    out = tmp_path / "kf.json"
+    args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
+    code, stdout, err = _run([*args, "--thorough"], capsys)
+    assert code == 0, err
+    assert "--thorough: frames up to 256 px are fitted with the shipped settings" in err
+    assert json.loads(stdout)["frames"][0]["iou"] >= 0.92

@@ -1,6 +1,10 @@
-"""Accuracy item 1 (issue 5): bundles drawn by OpenGL from known keyframes, extracted and
-fitted, give back their parameters (`fit/recovery.py`). At 256² with the shipped settings
-(at 128² a child is 1–3 px wide and the outline IoU says little)."""
+"""Accuracy item 1's pipeline (issue 5) at 256²: bundles drawn by OpenGL from known
+keyframes, extracted and fitted (`fit/recovery.py`), with the shipped settings and one
+bundle with the thorough ones. The line model and the extraction are checked here; the
+bars themselves are met at 512² with the thorough settings (`test_accuracy_at_512.py`,
+`hairfit bench recovery`), and where the shipped settings miss them at 256² the strict
+xfails below say by how much (at 128² a child is 1–3 px wide and the outline IoU says
+little)."""
 
 import math
 
