@@ -158,10 +158,10 @@ def fit(
         False,
         "--thorough",
         help="two more stages at the frame's resolution (up to 512 px), "
-        "two more starts, each solved to the end on the first frame, straighter child "
-        "offsets, the extraction's boundary bias modelled and, with --line-width, the "
-        "drawing's outlined region fitted to a fraction of a pixel (slower, closer; frames up to "
-        "256 px only with --line-outside, toon renders)",
+        "two more starts, each solved to the end on the first frame; with --line-outside "
+        "(toon renders) also straighter child offsets, the extraction's boundary bias "
+        "modelled and the drawing's outlined region fitted to a fraction of a pixel "
+        "(slower, closer; frames up to 256 px only with --line-outside)",
     ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:

@@ -240,17 +240,18 @@ the same silhouette in whole pixels it moved the ratios farther (0.069 on bundle
 
 def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     """Settings that trade time for accuracy (`hairfit fit --thorough`): two more stages
-    at the frame's own resolution (up to `THOROUGH_MAX_SIZE`) at a softer `σ`
-    (`THOROUGH_SIGMA`), fitting the drawing's outlined region where a line is
-    (`SolveSettings.outlined`: where its background begins, to a fraction of a pixel),
-    every `(β, u)` start solved to the end, the least final loss kept
-    (`SolveSettings.starts_through`), two more starts (`THOROUGH_STARTS_MORE`), the child
-    offsets held straighter (`THOROUGH_SMOOTH`), and the extraction's boundary bias
-    modelled where a line is (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`). `kw`: other
-    `SolveSettings` fields (a `line` given keeps its width and placement). Up to 256² only
-    a line drawn outside the shape (toon renders; or none given, as `fit.recovery`'s) gets
-    them, other frames there the shipped settings; above 256², told there is no line
-    (`LineArt(0)`), the mask is fitted at the shipped `σ` (unmeasured without a line).
+    at the frame's own resolution (up to `THOROUGH_MAX_SIZE`), every `(β, u)` start solved
+    to the end, the least final loss kept (`SolveSettings.starts_through`), two more starts
+    (`THOROUGH_STARTS_MORE`); and for toon renders (a line drawn outside the shape, or none
+    given, as `fit.recovery`'s) those stages at a softer `σ` (`THOROUGH_SIGMA`) fitting the
+    drawing's outlined region (`SolveSettings.outlined`: where its background begins, to a
+    fraction of a pixel), the child offsets held straighter (`THOROUGH_SMOOTH`) and the
+    extraction's boundary bias modelled (`LineArt.bias` = `fit.extract.BOUNDARY_BIAS_PX`).
+    `kw`: other `SolveSettings` fields (a `line` given keeps its width and placement).
+    Drawn frames (a centred line, or told there is none: `LineArt(0)`) get the stages and
+    starts only, fitting the mask at the shipped `σ`, and up to 256² the shipped settings:
+    there the stages and starts alone fit as shipped, and the toon renders' three parts
+    each fitted the shipped drawn sequence looser (below).
 
     On `fit.recovery`'s 20 bundles drawn at 512² (three draws, the starts' `β` moved by 0,
     ±1e-4 rad, 10-12 min each: `hairfit bench recovery`'s fits) every bar is met in every
@@ -303,7 +304,6 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
     """
     side = min(max(image_size), THOROUGH_MAX_SIZE)
     line = kw.pop("line", None)
-    told_no_line = line is not None and line.width <= 0
     toon = line is None or (line.width > 0 and line.outside)
     if side <= DEFAULT_STAGES[-1].size and not toon:
         # Measured closer at 256² only on toon renders (a line outside the shape, the
@@ -317,26 +317,26 @@ def thorough_settings(image_size: tuple[int, int], **kw) -> SolveSettings:
         # the region's edge with it), the 0.1 px bias 0.003, the smoothness at 2 0.007:
         # the three parts calibrated on toon renders.
         return SolveSettings(line=line, **kw)
-    # Without a line there is no outlined region, and σ = 0.1 on whole pixels moved the
-    # fits farther (`THOROUGH_SIGMA`): the mask at the shipped σ, as before the region.
-    sigma = DEFAULT_STAGES[-1].sigma if told_no_line else THOROUGH_SIGMA
+    # A drawn frame: no outlined region (its line's width varies, and σ = 0.1 on a mask's
+    # whole pixels moved the fits farther, `THOROUGH_SIGMA`), the line's own bias and
+    # the shipped smoothness. On the real drawings (`data/real`, no line, at 512) IoU
+    # against the painted masks 0.900, 0.866, 0.905, 0.940 (mean 0.903); with the toon
+    # parts (the mask at σ 0.02 still) 0.896, 0.831, 0.908, 0.942 (0.894); shipped 0.900,
+    # 0.822, 0.898, 0.944 (0.891). The second view's gain is mostly `--children auto`
+    # choosing 7 children there, not 8. Unmeasured with a centred line above 256².
+    sigma = THOROUGH_SIGMA if toon else DEFAULT_STAGES[-1].sigma
     stages = (
         DEFAULT_STAGES[0],
         DEFAULT_STAGES[1],
         Stage(side, sigma, DEFAULT_STAGES[1].steps),
         Stage(side, sigma, DEFAULT_STAGES[-1].steps),
     )
-    line = dataclasses.replace(line or LineArt(), bias=BOUNDARY_BIAS_PX)
-    defaults = dict(
-        starts=SolveSettings.starts + THOROUGH_STARTS_MORE,
-        weights=LossWeights(smooth=THOROUGH_SMOOTH),
-    )
+    defaults = dict(starts=SolveSettings.starts + THOROUGH_STARTS_MORE)
+    if toon:
+        line = dataclasses.replace(line or LineArt(), bias=BOUNDARY_BIAS_PX)
+        defaults["weights"] = LossWeights(smooth=THOROUGH_SMOOTH)
     return SolveSettings(
-        stages=stages,
-        starts_through=len(stages),
-        line=line,
-        outlined=not told_no_line,
-        **(defaults | kw),
+        stages=stages, starts_through=len(stages), line=line, outlined=toon, **(defaults | kw)
     )
 
 

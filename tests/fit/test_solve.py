@@ -276,21 +276,25 @@ def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_th
         SolveSettings(starts_through=0)
 
 
-def test_thorough_settings_up_to_256_are_for_toon_renders_and_without_a_line_fit_the_mask():
+def test_thorough_settings_give_drawn_frames_the_stages_and_starts_only():
     """Up to 256² only a line outside the shape (toon renders) gets the thorough settings:
-    the shipped sequence, with no line or a centred one, was fitted looser by them. Without
-    a line there is no outlined region: above 256² the mask at the shipped σ."""
+    the shipped sequence, with no line or a centred one, was fitted looser by them. Above,
+    a drawn frame (no line or a centred one) gets their stages and starts, fitting the mask
+    at the shipped σ with its own line and the shipped smoothness: the outlined region,
+    the bias and the straighter offsets, tuned on toon renders, each fitted it looser."""
+    from fit.loss import LossWeights
     from fit.solve import DEFAULT_STAGES, THOROUGH_SIGMA, LineArt, thorough_settings
 
     for line in (LineArt(), LineArt(2.0)):
         assert thorough_settings((256, 256), line=line) == SolveSettings(line=line)
+        drawn = thorough_settings((512, 512), line=line)
+        assert not drawn.outlined and drawn.line == line and drawn.weights == LossWeights()
+        assert [s.sigma for s in drawn.stages[-2:]] == [DEFAULT_STAGES[-1].sigma] * 2
+        assert [s.size for s in drawn.stages[-2:]] == [512, 512]
+        assert drawn.starts_through == len(drawn.stages)
+        assert len(drawn.starts) > len(SolveSettings.starts)
     toon = thorough_settings((256, 256), line=LineArt(2.0, outside=True))
     assert toon.outlined and [s.sigma for s in toon.stages[-2:]] == [THOROUGH_SIGMA] * 2
-    larger = thorough_settings((512, 512), line=LineArt())
-    assert not larger.outlined and larger.starts_through == len(larger.stages)
-    assert [s.sigma for s in larger.stages[-2:]] == [DEFAULT_STAGES[-1].sigma] * 2
-    centred = thorough_settings((512, 512), line=LineArt(2.0))
-    assert centred.outlined and centred.line.width == 2.0 and not centred.line.outside
 
 
 def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_bias():
