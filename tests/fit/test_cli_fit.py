@@ -71,6 +71,17 @@ def test_fit_with_the_line_modelled(tmp_path, capsys, monkeypatch):
     assert rows["2.2"]["iou"] >= 0.92 and rows["2.2"]["loss"] != rows["0"]["loss"]
 
 
+def _fit_thorough(tmp_path, capsys):
+    """`hairfit fit --thorough` on the unsplit synthetic lock: its JSON and stderr."""
+    frame = str(SYNTHETIC / "lock_000.png")
+    mask = str(SYNTHETIC / "lock_000_mask.png")
+    out = tmp_path / "kf.json"
+    args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
+    code, stdout, err = _run([*args, "--thorough"], capsys)
+    assert code == 0, err
+    return json.loads(stdout), err
+
+
 def test_thorough_reaches_the_fit(tmp_path, capsys, monkeypatch):
     """`--thorough` fits with `fit.solve.thorough_settings` for the frame's size (here a
     spy that returns the tests' small settings, told the command's solver)."""
@@ -82,14 +93,9 @@ def test_thorough_reaches_the_fit(tmp_path, capsys, monkeypatch):
         return solve.SolveSettings(stages=SMALL.stages, starts=(), **kw)
 
     monkeypatch.setattr(solve, "thorough_settings", spy)
-    frame = str(SYNTHETIC / "lock_000.png")
-    mask = str(SYNTHETIC / "lock_000_mask.png")
-    out = tmp_path / "kf.json"
-    args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
-    code, stdout, err = _run([*args, "--thorough"], capsys)
-    assert code == 0, err
+    result, err = _fit_thorough(tmp_path, capsys)
     assert asked == [((256, 256), "bfgs")]
-    (row,) = json.loads(stdout)["frames"]
+    (row,) = result["frames"]
     assert row["iou"] >= 0.92
     assert "--thorough" not in err
 
@@ -101,11 +107,6 @@ def test_thorough_says_when_it_keeps_the_shipped_settings(tmp_path, capsys, monk
     monkeypatch.setattr(solve, "thorough_settings", lambda size, **kw: solve.SolveSettings(
         stages=solve.DEFAULT_STAGES, **kw
     ))  # fmt: skip
-    frame = str(SYNTHETIC / "lock_000.png")
-    mask = str(SYNTHETIC / "lock_000_mask.png")
-    out = tmp_path / "kf.json"
-    args = ["fit", frame, "--masks", mask, "--children", "1", "--out", str(out), "--json"]
-    code, stdout, err = _run([*args, "--thorough"], capsys)
-    assert code == 0, err
+    result, err = _fit_thorough(tmp_path, capsys)
     assert "--thorough: frames up to 256 px are fitted with the shipped settings" in err
-    assert json.loads(stdout)["frames"][0]["iou"] >= 0.92
+    assert result["frames"][0]["iou"] >= 0.92
