@@ -17,11 +17,7 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
-class HairfitError(Exception):
-    """A problem with the user's input or files, reported by the CLI as one line.
-
-    The message names the file (where there is one) and what is wrong with it.
-    """
+from fit.errors import HairfitError  # noqa: F401  (re-exported while modules move)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
