@@ -581,8 +581,11 @@ def make_sequence(out: Path, seed: int, k: int, hair: str, style: str, bg) -> li
 def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
     """Every shipped frame with the extracted mask, tips and root drawn on (ground-truth
     tips and root as white crosses, the IoU written in the corner)."""
-    from fit._io import HairfitError
-    from fit.extract import draw_target, extract_lock, load_frame, mask_iou
+    from fit.errors import HairfitError
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.extraction.target import draw_target
+    from fit.scoring import iou
 
     entries = []
     for folder in [
@@ -609,9 +612,9 @@ def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
             cv2.line(pic, (0, 0), (SIZE, SIZE), (255, 0, 0), 3)
             label = f"{f['file'][:9]} FAILED"
         else:
-            iou = mask_iou(target.mask, gt)
+            score = iou(target.mask, gt)
             pic = draw_target(frame.rgb, target, truth=f if "root" in f else None)
-            label = f"{f['file'][:9]} {iou:.3f} k{f['k']}/{target.children}"
+            label = f"{f['file'][:9]} {score:.3f} k{f['k']}/{target.children}"
         pic = cv2.resize(pic, (cell, cell), interpolation=cv2.INTER_AREA)
         cv2.putText(pic, label, (3, cell - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (0, 0, 0), 2)
         cv2.putText(pic, label, (3, cell - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255), 1)
@@ -623,7 +626,10 @@ def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
 
 def report() -> None:
     """Print the accuracy figures of `fit.extract` over the shipped frames (issue 4)."""
-    from fit.extract import extract_lock, load_frame, mask_iou, read_mask
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.io.masks import read_mask
+    from fit.scoring import iou
 
     sets = ["synthetic", "sequences/swing_a", "sequences/swing_b", "real"]
     for name in sets:
@@ -634,7 +640,7 @@ def report() -> None:
             t = extract_lock(
                 load_frame(HERE / name / f["file"]), seed=tuple(f["seed_xy"]), root=root
             )
-            ious.append(mask_iou(t.mask, read_mask(HERE / name / f["mask"])))
+            ious.append(iou(t.mask, read_mask(HERE / name / f["mask"])))
             if "k" in f:
                 exact.append(t.children == f["k"])
                 roots.append(float(np.linalg.norm(t.root - np.array(f["root"]))))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fit.formats import BundleTrack, Camera, Keyframe, KeyframeFile, save_keyframes
+from fit.io.keyframes import BundleTrack, Camera, Keyframe, KeyframeFile, save_keyframes
 from model import Topology
 
 HERE = Path(__file__).resolve().parent / "thesis"

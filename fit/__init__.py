@@ -3,6 +3,6 @@
 `fit` imports `model` (the pure JAX forward model); `model` never imports `fit`.
 """
 
-from fit._io import HairfitError
+from fit.errors import HairfitError
 
 __all__ = ["HairfitError"]

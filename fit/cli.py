@@ -15,7 +15,7 @@ from typing import Any
 
 import typer
 
-from fit._io import HairfitError
+from fit.errors import HairfitError
 
 app = typer.Typer(
     name="hairfit",
@@ -90,7 +90,9 @@ def extract(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
-    from fit.extract import extract_lock, load_frame, read_mask, save_mask
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.io.masks import read_mask, save_mask
 
     chosen = [v for v in (seed, color, mask) if v is not None]
     if len(chosen) != 1:
@@ -171,11 +173,13 @@ def fit(
 
     from tqdm import tqdm
 
-    from fit import solve
-    from fit.extract import extract_lock, load_frame, read_mask
-    from fit.formats import load_keyframes
-    from fit.init import frame_camera
-    from fit.sequence import choose_children, estimate_children, fit_sequence
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.io.keyframes import load_keyframes
+    from fit.io.masks import read_mask
+    from fit.solving import settings as solve
+    from fit.solving.init import frame_camera
+    from fit.solving.sequence import choose_children, estimate_children, fit_sequence
 
     if masks and seed is not None:
         raise HairfitError("give either --masks or --seed, not both")
@@ -294,7 +298,7 @@ def score(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Score each keyframe's silhouette against the drawn lock: IoU, boundary F (2 px), chamfer, Hausdorff95."""
-    from fit.score import score_keyframe_file
+    from fit.scoring import score_keyframe_file
 
     if masks and seed is not None:
         raise HairfitError("give either --masks or --seed, not both")
@@ -342,9 +346,9 @@ def preview(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Render the keyframes: a toon animation, each keyframe's silhouette, or overlays on the drawn frames."""
-    from fit._toon import ToonStyle
-    from fit.preview import parse_background
-    from fit.preview import preview as run_preview
+    from fit.rendering.preview import parse_background
+    from fit.rendering.preview import preview as run_preview
+    from fit.rendering.toon import ToonStyle
 
     if not outline >= 0:
         raise HairfitError(f"--outline must be ≥ 0 pixels, got {outline}")
@@ -380,8 +384,8 @@ def export(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
-    from fit.export import export_glb, export_obj
-    from fit.formats import load_keyframes
+    from fit.io.export import export_glb, export_obj
+    from fit.io.keyframes import load_keyframes
 
     if fps is not None and fps <= 0:
         raise HairfitError(f"--fps must be positive, got {fps}")

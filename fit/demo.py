@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fit._io import HairfitError, atomic_write_bytes, atomic_write_text
+from fit.errors import HairfitError
+from fit.io.atomic import atomic_write_bytes, atomic_write_text
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -38,7 +39,7 @@ class Report:
         self.sections.append((title, body))
 
     def write_png(self, name: str, image: np.ndarray) -> str:
-        from fit.preview import png_bytes
+        from fit.rendering.preview import png_bytes
 
         atomic_write_bytes(self.out / name, png_bytes(image))
         return name
@@ -54,10 +55,10 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
 
 def thesis_gallery(report: Report) -> None:
     """Step 1: every thesis configuration rendered front and side, and exported."""
-    from fit._toon import PixelCamera, ToonRenderer
-    from fit.export import export_glb, export_obj
-    from fit.formats import load_keyframes
-    from fit.preview import keyframe_meshes, over_background
+    from fit.io.export import export_glb, export_obj
+    from fit.io.keyframes import load_keyframes
+    from fit.rendering.preview import keyframe_meshes, over_background
+    from fit.rendering.toon import PixelCamera, ToonRenderer
 
     files = sorted((DATA / "thesis").glob("*.json"))
     if not files:
@@ -99,7 +100,11 @@ def thesis_gallery(report: Report) -> None:
 
 def extraction_sheet(report: Report) -> None:
     """Step 2: extract every shipped synthetic lock and the real drawings' locks."""
-    from fit.extract import draw_target, extract_lock, load_frame, mask_iou, read_mask
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.extraction.target import draw_target
+    from fit.io.masks import read_mask
+    from fit.scoring import iou
 
     manifest = json.loads((DATA / "synthetic" / "manifest.json").read_text())
     tiles, ious = [], []
@@ -107,7 +112,7 @@ def extraction_sheet(report: Report) -> None:
         frame = load_frame(DATA / "synthetic" / entry["file"])
         target = extract_lock(frame, seed=tuple(entry["seed_xy"]))
         truth = read_mask(DATA / "synthetic" / entry["mask"])
-        ious.append(mask_iou(target.mask, truth))
+        ious.append(iou(target.mask, truth))
         tiles.append(
             _label(draw_target(frame.rgb, target, entry), f"{entry['file']} IoU {ious[-1]:.3f}")
         )
@@ -128,11 +133,13 @@ def _fit_set(
     report: Report, name: str, frames: list[Path], masks: list[Path], children: int, seeds
 ) -> dict:
     """Extract (by seed), fit, preview, export and score one set of frames into `OUT/name*`."""
-    from fit.export import export_glb
-    from fit.extract import extract_lock, load_frame, read_mask
-    from fit.preview import preview, silhouettes
-    from fit.score import mean_scores, score_masks
-    from fit.sequence import fit_sequence
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.io.export import export_glb
+    from fit.io.masks import read_mask
+    from fit.rendering.preview import preview, silhouettes
+    from fit.scoring import mean_scores, score_masks
+    from fit.solving.sequence import fit_sequence
 
     targets = [
         extract_lock(load_frame(f), seed=tuple(s)) for f, s in zip(frames, seeds, strict=True)
@@ -236,8 +243,9 @@ def fit_real_step(report: Report) -> None:
     """Step 3c: a real drawing's two key frames (line art only), downscaled to 256 px."""
     import cv2
 
-    from fit.extract import load_frame, read_mask
-    from fit.preview import png_bytes
+    from fit.extraction.frame import load_frame
+    from fit.io.masks import read_mask
+    from fit.rendering.preview import png_bytes
 
     manifest = json.loads((DATA / "real" / "manifest.json").read_text())
     entries = [e for e in manifest["frames"] if e["file"].startswith("jostc-ponytail")]
@@ -285,9 +293,10 @@ def loss_plot_step(report: Report) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fit.extract import extract_lock, load_frame
-    from fit.history import loss_history
-    from fit.init import frame_camera
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.solving.history import loss_history
+    from fit.solving.init import frame_camera
 
     folder = DATA / "sequences" / "swing_a"
     entry = json.loads((folder / "manifest.json").read_text())["frames"][3]

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 
-from fit.extract import read_mask, target_from_mask
-from fit.solve import SolveSettings, Stage
+from fit.extraction.target import target_from_mask
+from fit.io.masks import read_mask
+from fit.solving.settings import SolveSettings, Stage
 from tests.helpers import REPO
 
 SYNTHETIC = REPO / "data" / "synthetic"

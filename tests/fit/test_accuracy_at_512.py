@@ -11,8 +11,7 @@ the suite fills the other worker."""
 
 import pytest
 
-from fit.extract import BOUNDARY_BIAS_PX
-from fit.recovery import (
+from fit.bench.recovery import (
     IOU_BAR,
     bench_configurations,
     extract_drawing,
@@ -21,7 +20,8 @@ from fit.recovery import (
     recover,
     render,
 )
-from fit.solve import LineArt, thorough_settings
+from fit.extraction.lock import BOUNDARY_BIAS_PX
+from fit.solving.settings import LineArt, thorough_settings
 
 SIZE = 512
 BUNDLES = (7,)
@@ -35,7 +35,7 @@ fitted instead of the outlined region, `fit.solve.SolveSettings.outlined`: 0.011
 
 @pytest.fixture(scope="module")
 def renderer():
-    from fit._toon import ToonRenderer
+    from fit.rendering.toon import ToonRenderer
 
     renderer = ToonRenderer()
     yield renderer

@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from fit import solve
 from fit.cli import main
-from fit.formats import load_keyframes
+from fit.io.keyframes import load_keyframes
+from fit.solving import settings as solve
 from tests.fit._fitdata import SMALL, SYNTHETIC
 
 

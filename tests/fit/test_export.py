@@ -8,11 +8,11 @@ import pygltflib
 import pytest
 import trimesh
 
-from fit._io import HairfitError
-from fit.animation import frame_range, meshes_at
 from fit.cli import main
-from fit.export import export_glb, export_obj
-from fit.formats import load_keyframes, parse_keyframes
+from fit.errors import HairfitError
+from fit.io.export import export_glb, export_obj
+from fit.io.keyframes import load_keyframes, parse_keyframes
+from fit.rendering.animation import frame_range, meshes_at
 from tests.helpers import THESIS
 
 

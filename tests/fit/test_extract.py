@@ -17,16 +17,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from fit._io import HairfitError
-from fit.extract import (
-    Target,
-    extract_lock,
-    load_frame,
-    mask_iou,
-    read_mask,
-    save_mask,
-    target_from_mask,
-)
+from fit.errors import HairfitError
+from fit.extraction.frame import load_frame
+from fit.extraction.lock import extract_lock
+from fit.extraction.target import Target, target_from_mask
+from fit.io.masks import read_mask, save_mask
+from fit.scoring import iou
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 SS = 4
@@ -128,7 +124,7 @@ def test_boundary_on_the_centre_of_the_line():
     canvas, m, size = draw_lock(width=4.0)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
     gt = truth(m, size)
-    assert mask_iou(t.mask, gt) >= 0.95
+    assert iou(t.mask, gt) >= 0.95
     # Area within 4 % of the stroke-centre shape (the fill alone is ~20 % smaller).
     assert abs(int(t.mask.sum()) - int(gt.sum())) < 0.04 * gt.sum()
 
@@ -145,13 +141,13 @@ def test_broken_line_does_not_leak(gap_px):
     start = n // 3
     canvas, m, size = draw_lock(gap=(start, start + int((gap_px + 2.0) * SS)))
     t = extract_lock(finish(canvas, size), seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
 
 
 def test_shadow_band_and_highlight_inside_the_lock():
     canvas, m, size = draw_lock(shade=True)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
     assert t.children == 1
 
 
@@ -161,7 +157,7 @@ def test_jpeg_noise():
     Image.fromarray(finish(canvas, size)).save(buf, format="JPEG", quality=60)
     noisy = np.asarray(Image.open(io.BytesIO(buf.getvalue())).convert("RGB"))
     t = extract_lock(noisy, seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
 
 
 def test_neighbour_of_the_same_colour_does_not_bleed():
@@ -176,7 +172,7 @@ def test_neighbour_of_the_same_colour_does_not_bleed():
     outline(canvas, right)
     t = extract_lock(finish(canvas, size), seed=(50, 40))
     gt = truth(left & ~right, size)
-    assert mask_iou(t.mask, gt) >= 0.95
+    assert iou(t.mask, gt) >= 0.95
     assert (t.mask & truth(right, size)).sum() < 0.03 * truth(right, size).sum()
 
 
@@ -185,7 +181,7 @@ def test_inner_strands_are_not_boundaries():
     for dx, y0, y1 in ((-5, 24, 60), (4, 30, 75)):
         cv2.line(canvas, ((64 + dx) * SS, y0 * SS), ((64 + dx // 2) * SS, y1 * SS), INK, SS)
     t = extract_lock(finish(canvas, size), seed=(58, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
     assert t.children == 1
 
 
@@ -212,7 +208,7 @@ def test_split_lock_counts_children_and_keeps_thin_tips():
     canvas[16 * SS - 3 : 16 * SS + 3] = INK
     t = extract_lock(finish(canvas, size), seed=(80, 35))
     assert t.children == 3
-    assert mask_iou(t.mask, truth(m & ~head, size)) >= 0.93
+    assert iou(t.mask, truth(m & ~head, size)) >= 0.93
     # each drawn tip has an extracted tip within 6 px
     for apex in ((60, 140), (82, 145), (106, 138)):
         assert np.min(np.linalg.norm(t.tips - np.array(apex), axis=1)) < 6.0
@@ -256,7 +252,7 @@ def test_thin_child_in_the_shadow_tone_is_kept():
     kept = truth(thin & ~body, 128)
     assert (t.mask & kept).sum() >= 0.9 * kept.sum()
     assert t.children == 2
-    assert mask_iou(t.mask, truth((body | thin) & ~head, 128)) >= 0.95
+    assert iou(t.mask, truth((body | thin) & ~head, 128)) >= 0.95
 
 
 def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
@@ -274,7 +270,7 @@ def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
     kept = truth(wide & ~body, 128)
     assert (t.mask & kept).sum() >= 0.9 * kept.sum()
     assert t.children == 2
-    assert mask_iou(t.mask, truth((body | wide) & ~head, 128)) >= 0.95
+    assert iou(t.mask, truth((body | wide) & ~head, 128)) >= 0.95
     # The head, painted in the lock's tone and touching only it and the background, runs
     # off the frame: it is not a child.
     assert not t.mask[: 16 - 2].any()
@@ -283,7 +279,7 @@ def test_a_child_wide_enough_for_cores_of_its_own_drawn_over_its_lock_is_kept():
 def test_pale_blonde_on_white():
     canvas, m, size = draw_lock(hair=(250, 242, 214), ink=(150, 140, 120), width=1.5)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
 
 
 @pytest.mark.parametrize(
@@ -315,7 +311,7 @@ def test_line_styles(style):
     else:
         canvas, m, _ = draw_lock(hair=(80, 88, 130), ink=(10, 10, 16), width=2.0)
     t = extract_lock(finish(canvas, size), seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
 
 
 def test_rgba_transparent_background_and_grey(tmp_path):
@@ -328,14 +324,14 @@ def test_rgba_transparent_background_and_grey(tmp_path):
     frame = load_frame(tmp_path / "a.png")
     assert frame.background.sum() == (alpha == 0).sum()
     t = extract_lock(frame, seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.9
+    assert iou(t.mask, truth(m, size)) >= 0.9
     outlined = t.outlined_distance < 0  # the lock with its strokes' outer half: none here
-    assert not (outlined & frame.background).any() and mask_iou(outlined, t.mask) >= 0.9
+    assert not (outlined & frame.background).any() and iou(outlined, t.mask) >= 0.9
     with pytest.raises(HairfitError, match="transparent background"):
         extract_lock(frame, seed=(5, 100))
     Image.fromarray(rgb).convert("L").save(tmp_path / "g.png")
     t = extract_lock(load_frame(tmp_path / "g.png"), seed=(64, 40))
-    assert mask_iou(t.mask, truth(m, size)) >= 0.95
+    assert iou(t.mask, truth(m, size)) >= 0.95
 
 
 def test_webp_and_colour_and_mask_modes(tmp_path):
@@ -344,7 +340,7 @@ def test_webp_and_colour_and_mask_modes(tmp_path):
     frame = load_frame(tmp_path / "f.webp")
     by_seed = extract_lock(frame, seed=(64, 40))
     by_colour = extract_lock(frame, color="#eed696")
-    assert mask_iou(by_seed.mask, by_colour.mask) > 0.99
+    assert iou(by_seed.mask, by_colour.mask) > 0.99
     save_mask(tmp_path / "m.png", by_seed.mask)
     painted = read_mask(tmp_path / "m.png")
     assert (painted == by_seed.mask).all()
@@ -424,7 +420,7 @@ def synthetic_results():
         frame = load_frame(DATA / folder / f["file"])
         t = extract_lock(frame, seed=tuple(f["seed_xy"]))
         gt = read_mask(DATA / folder / f["mask"])
-        out[f["file"]] = (t, mask_iou(t.mask, gt), f)
+        out[f["file"]] = (t, iou(t.mask, gt), f)
     return out
 
 
@@ -487,5 +483,5 @@ def test_real_drawings_match_painted_masks():
     for f in man["frames"]:
         frame = load_frame(DATA / "real" / f["file"])
         t = extract_lock(frame, seed=tuple(f["seed_xy"]), root=tuple(f["root_xy"]))
-        iou = mask_iou(t.mask, read_mask(DATA / "real" / f["mask"]))
-        assert iou >= 0.90, (f["file"], iou)
+        score = iou(t.mask, read_mask(DATA / "real" / f["mask"]))
+        assert score >= 0.90, (f["file"], score)

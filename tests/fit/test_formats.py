@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from fit._io import HairfitError
-from fit.formats import load_keyframes, parse_keyframes, save_keyframes, to_json_object
+from fit.errors import HairfitError
+from fit.io.keyframes import load_keyframes, parse_keyframes, save_keyframes, to_json_object
 from tests.helpers import THESIS
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fit.init import (
+from fit.solving.init import (
     CAMERA_SCALE,
     centre_line,
     first_guess,
@@ -100,7 +100,7 @@ def _curve_at(control_points, t):
 
 
 def test_the_split_is_taken_back_to_where_the_gaps_open():
-    from fit.init import split_extrapolated
+    from fit.solving.init import split_extrapolated
 
     t = np.linspace(0.0, 1.0, 101)
     # Children part from t = 0.4 at 40 px per unit of t; the target shows each gap 2 px

@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fit.init import first_guess, frame_camera
-from fit.loss import LossWeights, child_tip_indices, decode, encode, loss
-from fit.solve import make_data
+from fit.solving.init import first_guess, frame_camera
+from fit.solving.loss import LossWeights, child_tip_indices, decode, encode, loss
+from fit.solving.stage_data import make_data
 from model import build_mesh
 from tests.fit._fitdata import SYNTHETIC, manifest, truth_target
 
@@ -84,7 +84,7 @@ def test_loss_prefers_the_guess_to_a_shifted_guess_and_has_finite_gradients(setu
 def test_differenced_mesh_jacobian_matches_reverse_mode(setup, monkeypatch):
     # The loss differentiates the mesh by central differences (for compile time); its
     # gradient must agree with plain reverse-mode autodiff through `build_mesh`.
-    import fit.loss as fit_loss
+    import fit.solving.loss as fit_loss
 
     target, cam, guess = setup
     params = encode(guess)

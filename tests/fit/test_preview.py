@@ -10,10 +10,16 @@ import numpy as np
 import pytest
 
 from fit import HairfitError
-from fit._toon import Mesh, PixelCamera, ToonRenderer, ToonStyle, clip_matrix, create_context
 from fit.cli import main, spread_variadic_options
-from fit.formats import BundleTrack, Camera, Keyframe, KeyframeFile, load_keyframes, save_keyframes
-from fit.preview import (
+from fit.io.keyframes import (
+    BundleTrack,
+    Camera,
+    Keyframe,
+    KeyframeFile,
+    load_keyframes,
+    save_keyframes,
+)
+from fit.rendering.preview import (
     animation_frames,
     keyframe_meshes,
     overlay_sheet,
@@ -21,6 +27,14 @@ from fit.preview import (
     render_animation,
     silhouettes,
     write_animation,
+)
+from fit.rendering.toon import (
+    Mesh,
+    PixelCamera,
+    ToonRenderer,
+    ToonStyle,
+    clip_matrix,
+    create_context,
 )
 from model import Topology
 from tests.helpers import CURVED_GUIDE, THESIS
@@ -387,7 +401,7 @@ def test_write_animation_counts_frames(tmp_path):
 
 
 def test_background_option(tmp_path, capsys):
-    from fit.preview import parse_background
+    from fit.rendering.preview import parse_background
 
     assert parse_background("transparent") == (0.0, 0.0, 0.0, 0.0)
     assert parse_background("#ff0000") == (1.0, 0.0, 0.0, 1.0)

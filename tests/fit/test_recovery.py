@@ -11,8 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from fit.extract import BOUNDARY_BIAS_PX
-from fit.recovery import (
+from fit.bench.recovery import (
     IOU_BAR,
     Recovery,
     bench_configurations,
@@ -30,7 +29,8 @@ from fit.recovery import (
     summary,
     true_params,
 )
-from fit.solve import LineArt, SolveSettings, Stage, thorough_settings
+from fit.extraction.lock import BOUNDARY_BIAS_PX
+from fit.solving.settings import LineArt, SolveSettings, Stage, thorough_settings
 
 CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
@@ -56,7 +56,7 @@ NOT_YET = (
 
 @pytest.fixture(scope="module")
 def renderer():
-    from fit._toon import ToonRenderer
+    from fit.rendering.toon import ToonRenderer
 
     renderer = ToonRenderer()
     yield renderer
@@ -108,7 +108,7 @@ def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer, drawn):
     the bench's 20 at 256², 0.088 at 512²), 0.282 px from it on average (0.274 and 0.257;
     whole pixels alone put ~¼ px there). With the boundary left on the stroke's darkest
     pixels (`fit.extract._settle_on_line_centre` skipped) it lay 0.173 px inside, 0.303 off."""
-    from fit.recovery import boundary_offset
+    from fit.bench.recovery import boundary_offset
 
     line = LineArt(renderer.style.outline_px, outside=True)
     offsets = [boundary_offset(config, target, line) for config, target in drawn]
@@ -126,7 +126,7 @@ def test_the_outlined_region_is_the_keyframe_grown_by_its_line_to_a_tenth_of_a_p
     (median; the mask's edge 0.282 px from its own), 0.005 px out (median; 0.075 px in with
     `OUTLINED_OFFSET_PX` left out); 0.117 and −0.002 on the bench's 20 at 256², 0.110 and
     0.009 at 512²."""
-    from fit.recovery import boundary_offset
+    from fit.bench.recovery import boundary_offset
 
     line = LineArt(renderer.style.outline_px, outside=True)
     offsets = [boundary_offset(config, target, line, outlined=True) for config, target in drawn]
@@ -205,7 +205,7 @@ def test_a_fit_from_the_truth_starts_at_the_keyframe(renderer):
 def test_the_recovery_models_the_bias_the_settings_give_unless_told(renderer, monkeypatch):
     """`recover` fits with the drawing's line (the toon's width, outside the shape) and the
     settings' `LineArt.bias` (`thorough_settings`' 0.1), or `line_bias` where given."""
-    import fit.solve as solve
+    import fit.solving.solve as solve
 
     class Fitted(Exception):
         pass
@@ -232,7 +232,7 @@ def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
     cannot tell apart; the drawing's inner lines (the nearer child's outline across the
     farther) and tones can (`inside_difference`). Measured: 7.4 here, 1.8–11.9 over the
     bench's 15 split bundles; fits started at their keyframes 1.2–4.2."""
-    from fit._toon import Mesh
+    from fit.rendering.toon import Mesh
     from model import mesh_faces
 
     config = bench_configurations(SIZE, 2)[1]  # q 2, β −39°
@@ -250,9 +250,11 @@ def test_the_drawings_inner_lines_turn_a_fit_in_the_depth_mirror_round(renderer,
     (`depth_mirror`) have the same outline; the drawing's inner lines keep the bundle as
     drawn and turn its mirror image back to it, and a target without a drawing (a mask as
     given) leaves either as it is."""
-    from fit.extract import target_from_mask
-    from fit.loss import LossWeights
-    from fit.solve import depth_mirror, hard_silhouette, make_data, orient_in_depth
+    from fit.extraction.target import target_from_mask
+    from fit.solving.depth import depth_mirror, orient_in_depth
+    from fit.solving.loss import LossWeights
+    from fit.solving.silhouette import hard_silhouette
+    from fit.solving.stage_data import make_data
 
     config = bench_configurations(SIZE, 4)[k]
     target = extract_drawing(config, render(config, renderer))
@@ -365,7 +367,7 @@ def made_recovery(children: int, **kw) -> Recovery:
 def test_the_bench_reports_the_inside_of_split_bundles_only():
     """`hairfit bench fit`'s recovery figures: the inside over the split bundles (an unsplit
     one has no inner lines to tell)."""
-    from fit._bench_fit import _errors
+    from fit.bench.fitting import _errors
 
     runs = [
         made_recovery(q, inside_difference=d) for q, d in [(1, 20.0), (2, 8.0), (3, 4.0), (4, 2.0)]
@@ -414,8 +416,8 @@ def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(mon
     """`hairfit bench recovery`: each draw fits every bundle at the bench's size with
     `thorough_settings`, the starts' β moved by the draw's shift, and reports each bar's
     count per draw (the fits are stood in for: one with a `u` off where a draw moved β)."""
-    import fit._bench_recovery as bench
-    from fit.solve import thorough_settings
+    import fit.bench.recovery_bench as bench
+    from fit.solving.settings import thorough_settings
 
     shipped = thorough_settings((512, 512))
     fitted = []
@@ -448,7 +450,7 @@ def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monke
     for)."""
     import json
 
-    import fit.recovery as recovery
+    import fit.bench.recovery as recovery
 
     asked = []
 
@@ -486,8 +488,8 @@ def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monke
 
 def _inner_cost(config, params, data):
     """½ Σ r² of the inner-line residuals of `params` (`data` at the frame's size)."""
-    from fit.loss import inner_line_residuals, project_xy
-    from fit.solve import _vertices_fn
+    from fit.solving.loss import inner_line_residuals, project_xy
+    from fit.solving.optimise import _vertices_fn
 
     xy = project_xy(data.matrix, _vertices_fn(config.topology)(params, data))
     r = np.asarray(inner_line_residuals(config.topology, xy, data))
@@ -502,8 +504,8 @@ def test_the_drawings_inner_lines_tell_the_true_ratios_from_ones_moved(renderer,
     import equinox as eqx
     import jax.numpy as jnp
 
-    from fit.loss import LossWeights
-    from fit.solve import make_data
+    from fit.solving.loss import LossWeights
+    from fit.solving.stage_data import make_data
 
     size = 512  # at 256² the lines' middles are 1–2 px off even at the truth
     config = bench_configurations(size, k + 1)[k]
@@ -541,8 +543,9 @@ def test_the_inner_line_stage_brings_the_outline_points_onto_the_drawn_lines(ren
     import equinox as eqx
     import jax.numpy as jnp
 
-    from fit.loss import LossWeights
-    from fit.solve import fit_frame, make_data
+    from fit.solving.loss import LossWeights
+    from fit.solving.solve import fit_frame
+    from fit.solving.stage_data import make_data
 
     size, k = 512, 3
     config = bench_configurations(size, k + 1)[k]

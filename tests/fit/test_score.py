@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fit.score import (
+from fit.scoring import (
     boundary_map,
     boundary_scores,
     contour,
@@ -169,7 +169,8 @@ def test_mean_and_checks():
 def test_keyframe_file_against_masks_and_seed():
     import cv2
 
-    from fit.score import load_mask, score_keyframe_file
+    from fit.io.masks import read_mask
+    from fit.scoring import score_keyframe_file
     from tests.helpers import REPO, THESIS
 
     frame = REPO / "data" / "synthetic" / "lock_002.jpg"
@@ -182,7 +183,7 @@ def test_keyframe_file_against_masks_and_seed():
     assert 0.0 < row["iou"] < 1.0 and row["chamfer_px"] > 0
     assert by_mask["mean"]["iou"] == row["iou"]
     # With --seed the reference is extracted from the drawing: close to the drawn mask's score.
-    mask = load_mask(mask_path)
+    mask = read_mask(mask_path)
     inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
     y, x = np.unravel_index(np.argmax(inside), mask.shape)
     by_seed = score_keyframe_file(keyframes, [str(frame)], seed=(x + 0.5, y + 0.5))
@@ -191,7 +192,7 @@ def test_keyframe_file_against_masks_and_seed():
 
 def test_keyframe_file_refusals(tmp_path):
     from fit import HairfitError
-    from fit.score import score_keyframe_file
+    from fit.scoring import score_keyframe_file
     from tests.helpers import REPO, THESIS
 
     keyframes = THESIS / "fig3_1a_base.json"

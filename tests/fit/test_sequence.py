@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from fit.formats import load_keyframes
-from fit.sequence import estimate_children, fit_sequence
+from fit.io.keyframes import load_keyframes
+from fit.solving.sequence import estimate_children, fit_sequence
 from tests.fit._fitdata import SEQUENCES, SMALL, manifest, truth_target
 
 

@@ -6,8 +6,9 @@ import functools
 import numpy as np
 import pytest
 
-from fit.init import first_guess, frame_camera
-from fit.solve import SolveSettings, fit_guess
+from fit.solving.init import first_guess, frame_camera
+from fit.solving.settings import SolveSettings
+from fit.solving.solve import fit_guess
 from tests.fit._fitdata import SMALL, SYNTHETIC, manifest, truth_target
 
 
@@ -83,8 +84,9 @@ def test_drawn_locks_every_frame_and_median(drawn_fits):
 def test_children_auto_on_drawn_locks():
     # `--children auto`: the extraction's estimate and its neighbours, the best by the
     # penalised score. Frames of every q; the tests' small settings.
-    from fit.extract import extract_lock, load_frame
-    from fit.sequence import choose_children
+    from fit.extraction.frame import load_frame
+    from fit.extraction.lock import extract_lock
+    from fit.solving.sequence import choose_children
 
     entries = [e for e in manifest(SYNTHETIC)][:10]
     right = 0
@@ -101,8 +103,9 @@ def test_children_auto_on_drawn_locks():
 def test_a_lock_in_a_large_frame_is_fitted_in_a_window_around_it():
     # lock_001 pasted into a 768² frame at the same pixel size, off-centre: the stages fit
     # a square around the lock, so the fit matches the one of the 256² frame.
-    from fit.extract import read_mask, target_from_mask
-    from fit.solve import lock_window
+    from fit.extraction.target import target_from_mask
+    from fit.io.masks import read_mask
+    from fit.solving.stage_data import lock_window
 
     entry = manifest(SYNTHETIC)[1]
     small = read_mask(SYNTHETIC / entry["mask"])
@@ -122,7 +125,7 @@ def test_a_lock_in_a_large_frame_is_fitted_in_a_window_around_it():
 
 
 def test_line_art_widths():
-    from fit.solve import LineArt
+    from fit.solving.settings import LineArt
 
     assert (LineArt().grow, LineArt().shut) == (0.0, 0.0)
     assert (LineArt(2.0).grow, LineArt(2.0).shut) == (1.0, 1.0)  # centred on the edge
@@ -142,9 +145,10 @@ def test_line_art_widths():
 
 def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
     """Two prongs 2 px apart: a 3 px line shuts the gap, and the mesh is grown per stage."""
-    from fit.extract import target_from_mask
-    from fit.loss import LossWeights, encode
-    from fit.solve import LineArt, make_data
+    from fit.extraction.target import target_from_mask
+    from fit.solving.loss import LossWeights, encode
+    from fit.solving.settings import LineArt
+    from fit.solving.stage_data import make_data
 
     mask = np.zeros((64, 64), bool)
     mask[8:20, 20:44] = True  # the trunk
@@ -170,9 +174,10 @@ def test_the_grown_target_keeps_its_area_to_a_fraction_of_a_pixel():
     """A disc grown by half a line: coverage by the signed distance gives the grown disc's
     area; thresholding it at pixel centres grew this disc by ~1.27 px (fits a fraction of
     a pixel too wide on a diagonal lock)."""
-    from fit.extract import target_from_mask
-    from fit.loss import LossWeights, encode
-    from fit.solve import LineArt, make_data
+    from fit.extraction.target import target_from_mask
+    from fit.solving.loss import LossWeights, encode
+    from fit.solving.settings import LineArt
+    from fit.solving.stage_data import make_data
 
     yy, xx = np.mgrid[:96, :96] + 0.5
     mask = (xx - 48.3) ** 2 + (yy - 47.6) ** 2 < 20.0**2
@@ -192,9 +197,12 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     import cv2
     import jax.numpy as jnp
 
-    from fit.extract import mask_iou
-    from fit.loss import LossWeights, encode
-    from fit.solve import LineArt, _projected, hard_silhouette, make_data
+    from fit.scoring import iou
+    from fit.solving.loss import LossWeights, encode
+    from fit.solving.optimise import _projected
+    from fit.solving.settings import LineArt
+    from fit.solving.silhouette import hard_silhouette
+    from fit.solving.stage_data import make_data
     from model import SilhouetteSettings, mesh_faces, soft_silhouette
 
     entry = manifest(SYNTHETIC)[0]  # unsplit
@@ -210,13 +218,13 @@ def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_r
     sharp = SilhouetteSettings(1e-3, capacity=1 << 16, grow=4.0)
     fine = soft_silhouette(xy, jnp.asarray(mesh_faces(guess.topology)), (4 * w, 4 * h), sharp)
     grown = cv2.resize(np.asarray(fine.image, np.float32), (w, h), interpolation=cv2.INTER_AREA)
-    assert mask_iou(closed, grown > 0.5) >= 0.99, mask_iou(closed, grown > 0.5)
+    assert iou(closed, grown > 0.5) >= 0.99, iou(closed, grown > 0.5)
 
     # The same closing to a fraction of a pixel (`closed_coverage`): the area the 4× finer
     # render covers, and whole pixels where the rounded one is deep in or out.
     from scipy import ndimage as ndi
 
-    from fit.solve import closed_coverage
+    from fit.solving.silhouette import closed_coverage
 
     share = closed_coverage(guess.topology, params, data, shut=1.0)
     assert share.sum() == pytest.approx(grown.sum(), rel=0.005), (share.sum(), grown.sum())
@@ -232,8 +240,11 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
     steps."""
     import jax
 
-    from fit.loss import encode
-    from fit.solve import Stage, make_data, solve_stage, starts_of
+    from fit.solving.loss import encode
+    from fit.solving.optimise import solve_stage
+    from fit.solving.settings import Stage
+    from fit.solving.solve import starts_of
+    from fit.solving.stage_data import make_data
 
     with pytest.raises(ValueError, match="batch"):
         SolveSettings(batch="both")
@@ -264,7 +275,7 @@ def test_the_starts_solved_in_turn_are_the_starts_solved_batched():
 
 
 def test_thorough_settings_fit_at_the_frames_resolution_and_solve_every_start_through():
-    from fit.solve import DEFAULT_STAGES, THOROUGH_MAX_SIZE, thorough_settings
+    from fit.solving.settings import DEFAULT_STAGES, THOROUGH_MAX_SIZE, thorough_settings
 
     for side, finest in ((200, 200), (256, 256), (300, 300), (512, 512), (1080, THOROUGH_MAX_SIZE)):
         settings = thorough_settings((side, side // 2), solver="lm")
@@ -282,8 +293,8 @@ def test_thorough_settings_give_drawn_frames_the_stages_and_starts_only():
     a drawn frame (no line or a centred one) gets their stages and starts, fitting the mask
     at the shipped σ with its own line and the shipped smoothness: the outlined region,
     the bias and the straighter offsets, tuned on toon renders, each fitted it looser."""
-    from fit.loss import LossWeights
-    from fit.solve import DEFAULT_STAGES, THOROUGH_SIGMA, LineArt, thorough_settings
+    from fit.solving.loss import LossWeights
+    from fit.solving.settings import DEFAULT_STAGES, THOROUGH_SIGMA, LineArt, thorough_settings
 
     for line in (LineArt(), LineArt(2.0)):
         assert thorough_settings((256, 256), line=line) == SolveSettings(line=line)
@@ -302,9 +313,9 @@ def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_
     extraction's boundary bias in the line model, and the outlined region fitted at a
     softer `σ`; a line given keeps its width and placement, and a field given overrides
     the thorough default."""
-    from fit.extract import BOUNDARY_BIAS_PX
-    from fit.loss import LossWeights
-    from fit.solve import (
+    from fit.extraction.lock import BOUNDARY_BIAS_PX
+    from fit.solving.loss import LossWeights
+    from fit.solving.settings import (
         THOROUGH_SIGMA,
         THOROUGH_SMOOTH,
         THOROUGH_STARTS_MORE,
@@ -329,8 +340,8 @@ def test_thorough_settings_add_starts_hold_the_offsets_straighter_and_model_the_
 def test_starts_through_is_how_many_stages_every_start_is_solved_through(monkeypatch):
     """The shipped fit solves every start through all stages but the last, then the one of
     least loss alone; `starts_through` = all of them solves each to the end."""
-    import fit.solve as solve
-    from fit.solve import Stage
+    import fit.solving.solve as solve
+    from fit.solving.settings import Stage
 
     entry = manifest(SYNTHETIC)[1]
     target = truth_target(SYNTHETIC, entry)
@@ -359,8 +370,10 @@ def test_starts_through_is_how_many_stages_every_start_is_solved_through(monkeyp
 def test_stages_that_differ_in_steps_only_share_one_compile():
     """A stage's steps are dynamic (`fit.solve._StepCap`): the solve stops after exactly
     that many (it does not converge in so few), and one compile serves every count."""
-    from fit.loss import encode
-    from fit.solve import Stage, _solve_fn, make_data, solve_stage
+    from fit.solving.loss import encode
+    from fit.solving.optimise import _solve_fn, solve_stage
+    from fit.solving.settings import Stage
+    from fit.solving.stage_data import make_data
 
     entry = manifest(SYNTHETIC)[0]
     target = truth_target(SYNTHETIC, entry)
@@ -392,9 +405,12 @@ def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_l
     of its drawing (which lies ~0.1 px out), so the last stage is left as it is."""
     import dataclasses
 
-    from fit.extract import target_from_mask
-    from fit.loss import encode, render
-    from fit.solve import hard_silhouette, make_data, pairs_for, soft_edge_px, stage_edge_px
+    from fit.extraction.target import target_from_mask
+    from fit.solving.loss import encode, render
+    from fit.solving.optimise import pairs_for
+    from fit.solving.settings import soft_edge_px, stage_edge_px
+    from fit.solving.silhouette import hard_silhouette
+    from fit.solving.stage_data import make_data
 
     assert soft_edge_px(0.02) == pytest.approx(0.1825, abs=1e-3)
     assert soft_edge_px(0.3) == pytest.approx(0.7067, abs=1e-3)
@@ -434,15 +450,15 @@ def test_an_outlined_fit_matches_the_outlined_region_grown_by_each_stages_whole_
     stage's whole soft edge (the last stage's too, at `OUTLINED_EDGE_LAYERS`), matched by
     the mesh grown by the line; without a line, without the region, or not asked for, the
     mask grown as before."""
-    from fit.loss import encode
-    from fit.solve import (
+    from fit.solving.loss import encode
+    from fit.solving.settings import (
         OUTLINED_EDGE_LAYERS,
         LineArt,
         Stage,
-        make_data,
         soft_edge_px,
         stage_edge_px,
     )
+    from fit.solving.stage_data import make_data
 
     entry = manifest(SYNTHETIC)[1]
     plain = truth_target(SYNTHETIC, entry)
@@ -486,7 +502,7 @@ def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
     grid alone, 4× then, left it 0.14 px thin). Two disks 1.2 px apart, grown by 1 px and
     shrunk by 0.5, are joined across the gap, which the disks grown by the difference
     leave open (the finer grid's part); grown by 0.5 px (less than half the gap), not."""
-    from fit.solve import closed_silhouette, closing_supersample
+    from fit.solving.silhouette import closed_silhouette, closing_supersample
 
     assert all(closing_supersample((s, s)) % 2 == 1 for s in (64, 256, 700, 1080, 4000))
     rng = np.random.default_rng(7)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fit.formats import load_keyframes
+from fit.io.keyframes import load_keyframes
 from model import (
     OrthographicCamera,
     PerspectiveCamera,

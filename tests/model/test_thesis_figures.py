@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import pytest
 
-from fit.formats import load_keyframes
+from fit.io.keyframes import load_keyframes
 from model import build_mesh, mesh_faces
 from tests.helpers import THESIS, hard_mask, iou, view_rotation
 

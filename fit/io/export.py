@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
-from fit._io import HairfitError, atomic_write_bytes, atomic_write_text
-from fit._toon import area_weighted_normals
-from fit.animation import BundleMesh, frame_range, meshes_at
-from fit.formats import KeyframeFile
+from fit.errors import HairfitError
+from fit.io.atomic import atomic_write_bytes, atomic_write_text
+from fit.io.keyframes import KeyframeFile
+from fit.rendering.animation import BundleMesh, frame_range, meshes_at
+from fit.rendering.toon import area_weighted_normals
 
 
 def _normals(mesh: BundleMesh) -> np.ndarray:

@@ -37,7 +37,8 @@ import cv2
 import numpy as np
 from skimage.morphology import disk
 
-from fit._io import HairfitError
+from fit.errors import HairfitError
+from fit.io.masks import read_mask
 
 BOUNDARY_TOLERANCE_PX = 2.0
 """The boundary F-score's matching radius, in pixels (`hairfit score` reports F at 2 px)."""
@@ -221,14 +222,6 @@ def mean_scores(scores: list[FrameScore]) -> dict[str, float]:
 # -- keyframe files against drawn frames (`hairfit score`) ------------------------------------
 
 
-def load_mask(path) -> np.ndarray:
-    """A mask image (8-bit, lock ≥ 128, as `hairfit extract` writes it) as `(H, W)` bool."""
-    from fit.extract import load_frame
-
-    rgb = load_frame(path).rgb
-    return rgb.astype(np.uint16).sum(axis=-1) >= 3 * 128
-
-
 def score_keyframe_file(
     keyframes_path,
     frames: list[str],
@@ -249,8 +242,8 @@ def score_keyframe_file(
     Returns:
         `{"frames": [{"frame", "keyframe", <FrameScore fields>}, ...], "mean": {...}}`.
     """
-    from fit.formats import load_keyframes
-    from fit.preview import silhouettes
+    from fit.io.keyframes import load_keyframes
+    from fit.rendering.preview import silhouettes
 
     if (masks is None) == (seed is None):
         raise HairfitError("score needs the reference masks: give --masks MASK... or --seed X,Y")
@@ -269,10 +262,10 @@ def score_keyframe_file(
     references = []
     for k, frame_path in enumerate(frames):
         if masks is not None:
-            from fit.extract import load_frame
+            from fit.extraction.frame import load_frame
 
             frame_size = load_frame(frame_path).rgb.shape[:2]
-            ref = load_mask(masks[k])
+            ref = read_mask(masks[k])
             if ref.shape != frame_size:
                 raise HairfitError(
                     f"{masks[k]}: the mask is {ref.shape[1]}x{ref.shape[0]} pixels but its "
@@ -280,7 +273,8 @@ def score_keyframe_file(
                 )
             source = masks[k]
         else:
-            from fit.extract import extract_lock, load_frame
+            from fit.extraction.frame import load_frame
+            from fit.extraction.lock import extract_lock
 
             ref = extract_lock(load_frame(frame_path), seed=seed).mask
             source = frame_path
@@ -291,7 +285,7 @@ def score_keyframe_file(
             )
         references.append(ref)
     if renderer is None:
-        from fit._toon import ToonRenderer
+        from fit.rendering.toon import ToonRenderer
 
         renderer = ToonRenderer(msaa=1)
     predicted = silhouettes(keyframes, renderer)

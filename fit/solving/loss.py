@@ -32,7 +32,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
-from fit.init import U_RANGE, FirstGuess
+from fit.solving.init import U_RANGE, FirstGuess
 from model import (
     Pose,
     Shape,

@@ -48,9 +48,9 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from fit.extract import mask_iou
-from fit.formats import Camera
-from fit.init import CAMERA_SCALE
+from fit.io.keyframes import Camera
+from fit.scoring import iou
+from fit.solving.init import CAMERA_SCALE
 from model import Pose, Shape, Topology, build_mesh, mesh_faces
 
 BETA_TOLERANCE_DEG = 10.0
@@ -118,14 +118,14 @@ def random_configuration(rng: np.random.Generator, children: int, size: int = 25
 
 def render(config: Configuration, renderer, beta: float | None = None) -> np.ndarray:
     """`(H, W, 3)` uint8: the toon drawing (tones, outline, white background)."""
-    from fit._toon import Mesh
+    from fit.rendering.toon import Mesh
 
     mesh = Mesh(config.vertices(beta), mesh_faces(config.topology))
     return np.array(renderer.render([mesh], config.camera)[..., :3])
 
 
 def silhouette(config: Configuration, renderer, beta: float | None = None) -> np.ndarray:
-    from fit._toon import Mesh
+    from fit.rendering.toon import Mesh
 
     return renderer.silhouette(
         [Mesh(config.vertices(beta), mesh_faces(config.topology))], config.camera
@@ -150,7 +150,7 @@ def beta_observable(config: Configuration, renderer) -> bool:
     step = math.radians(BETA_TOLERANCE_DEG)
     base = silhouette(config, renderer)
     return any(
-        mask_iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step)
+        iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step)
     )
 
 
@@ -222,7 +222,7 @@ class Recovery:
 def extract_drawing(config: Configuration, drawing: np.ndarray):
     """The lock taken out of its drawing (`fit.extract.Target`), as `hairfit extract` would
     with a seed on the trunk near the root and the root given."""
-    from fit.extract import extract_lock
+    from fit.extraction.lock import extract_lock
 
     root_px = np.asarray(config.camera.matrix)[:2, 3]
     inside = np.asarray(config.pose.control_points[1]) * 0.3  # on the trunk near the root
@@ -233,15 +233,16 @@ def extract_drawing(config: Configuration, drawing: np.ndarray):
 def iou_of_truth(config: Configuration, target, line) -> float:
     """The drawn keyframe itself scored as a fit is: its silhouette closed by the line
     model (`fit.solve.LineArt`) against the extraction `target` (`Recovery.iou_of_truth`)."""
-    from fit.loss import LossWeights
-    from fit.solve import hard_silhouette, make_data
+    from fit.solving.loss import LossWeights
+    from fit.solving.silhouette import hard_silhouette
+    from fit.solving.stage_data import make_data
 
     truth = true_params(config)
     data = make_data(
         target, config.camera, max(target.image_size), truth, LossWeights(),
         b_over_a=float(config.shape.b) / float(config.shape.a), line=line,
     )  # fmt: skip
-    return mask_iou(hard_silhouette(config.topology, truth, data, line.shut), target.mask)
+    return iou(hard_silhouette(config.topology, truth, data, line.shut), target.mask)
 
 
 def boundary_offset(
@@ -257,8 +258,9 @@ def boundary_offset(
     `fit.extract.BOUNDARY_BIAS_PX` says, with `line.bias` 0.
     `outlined`: the keyframe's mesh grown by the line (`line.grow`, not shrunk back)
     against the target's outlined region (`Target.outlined_distance`) instead."""
-    from fit.loss import LossWeights
-    from fit.solve import closed_coverage, make_data
+    from fit.solving.loss import LossWeights
+    from fit.solving.silhouette import closed_coverage
+    from fit.solving.stage_data import make_data
 
     truth = true_params(config)
     data = make_data(
@@ -278,8 +280,8 @@ def boundary_offset(
 
 def true_params(config: Configuration):
     """The solver's parameters (`fit.loss.FitParams`) of the configuration's own keyframe."""
-    from fit.init import FirstGuess
-    from fit.loss import encode
+    from fit.solving.init import FirstGuess
+    from fit.solving.loss import encode
 
     shape, pose = config.shape, config.pose
     guess = FirstGuess(
@@ -309,10 +311,13 @@ def recover(
     `line_bias`: the line model's `LineArt.bias` (`fit.extract.BOUNDARY_BIAS_PX` measured;
     None: `settings.line`'s, which `fit.solve.thorough_settings` sets).
     """
-    from fit.extract import target_from_mask
-    from fit.init import first_guess
-    from fit.loss import decode
-    from fit.solve import LineArt, fit_frame, fit_guess, hard_silhouette, make_data
+    from fit.extraction.target import target_from_mask
+    from fit.solving.init import first_guess
+    from fit.solving.loss import decode
+    from fit.solving.settings import LineArt
+    from fit.solving.silhouette import hard_silhouette
+    from fit.solving.solve import fit_frame, fit_guess
+    from fit.solving.stage_data import make_data
 
     if start not in ("guess", "truth"):
         raise ValueError(f"start must be 'guess' or 'truth', got {start!r}")
@@ -353,7 +358,7 @@ def recover(
     return Recovery(
         children=q,
         iou=result.iou,
-        iou_truth=mask_iou(fitted_mask, truth_mask),
+        iou_truth=iou(fitted_mask, truth_mask),
         u_truth=float(config.pose.u),
         u_fitted=float(result.keyframe.u),
         ratio_error=ratio_error(result.keyframe.ratios, np.asarray(config.pose.ratios)),
@@ -432,8 +437,8 @@ def main(argv: list[str] | None = None) -> None:
     import argparse
     import json
 
-    from fit._toon import ToonRenderer
-    from fit.solve import SolveSettings, thorough_settings
+    from fit.rendering.toon import ToonRenderer
+    from fit.solving.settings import SolveSettings, thorough_settings
 
     parser = argparse.ArgumentParser(prog="python -m fit.recovery", description=main.__doc__)
     parser.add_argument("--size", type=int, default=256, help="the drawings' side in pixels")

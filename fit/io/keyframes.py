@@ -17,7 +17,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from fit._io import HairfitError, atomic_write_text
+from fit.errors import HairfitError
+from fit.io.atomic import atomic_write_text
 from model import Pose, Shape, Topology
 
 FORMAT = "hairfit.keyframes/1"

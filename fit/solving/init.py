@@ -25,8 +25,8 @@ from scipy import ndimage as ndi
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from fit.extract import Target
-from fit.formats import Camera
+from fit.extraction.target import Target
+from fit.io.keyframes import Camera
 from model import Topology
 
 CAMERA_SCALE = 0.625

@@ -27,7 +27,7 @@ SIZE = 512
 def _keyframe_file():
     """Fig 3.1 (c-2) as `data/make_thesis_configs.py` writes it (built here, so an installed
     hairfit benchmarks without the repository's data folder)."""
-    from fit.formats import BundleTrack, Camera, Keyframe, KeyframeFile
+    from fit.io.keyframes import BundleTrack, Camera, Keyframe, KeyframeFile
     from model import Topology
 
     guide = np.array([[0.0, 0.0, 0.0], [0.06, -0.33, 0.0], [0.12, -0.66, 0.04], [0.04, -1.0, 0.08]])
@@ -40,7 +40,7 @@ def _keyframe_file():
 
 
 def bench_preview() -> dict:
-    from fit._toon import Mesh, PixelCamera, ToonRenderer
+    from fit.rendering.toon import Mesh, PixelCamera, ToonRenderer
     from model import build_mesh, mesh_faces, vertex_normals
 
     keyframes = _keyframe_file()

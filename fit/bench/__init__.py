@@ -11,7 +11,8 @@ import statistics
 import time
 from collections.abc import Callable
 
-from fit._io import HairfitError, atomic_write_json
+from fit.errors import HairfitError
+from fit.io.atomic import atomic_write_json
 
 
 def median_seconds(fn: Callable[[], object], repeats: int = 50, min_seconds: float = 0.5) -> float:
@@ -30,27 +31,27 @@ def median_seconds(fn: Callable[[], object], repeats: int = 50, min_seconds: flo
 def _sections() -> dict[str, Callable[[], dict]]:
     # Imported lazily so `hairfit bench model` does not pay for the GL or solver imports.
     def model():
-        from fit._bench_model import bench_model
+        from fit.bench.model import bench_model
 
         return bench_model()
 
     def preview():
-        from fit._bench_preview import bench_preview
+        from fit.bench.preview import bench_preview
 
         return bench_preview()
 
     def fit():
-        from fit._bench_fit import bench_fit
+        from fit.bench.fitting import bench_fit
 
         return bench_fit()
 
     def raster():
-        from fit._bench_raster import bench_raster
+        from fit.bench.raster import bench_raster
 
         return bench_raster()
 
     def recovery():
-        from fit._bench_recovery import bench_recovery
+        from fit.bench.recovery_bench import bench_recovery
 
         return bench_recovery()
 

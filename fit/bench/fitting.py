@@ -30,10 +30,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from fit.extract import read_mask, target_from_mask
-from fit.init import first_guess, frame_camera
-from fit.sequence import fit_sequence
-from fit.solve import DEFAULT_STAGES, SolveSettings, fit_guess
+from fit.extraction.target import target_from_mask
+from fit.io.masks import read_mask
+from fit.solving.init import first_guess, frame_camera
+from fit.solving.sequence import fit_sequence
+from fit.solving.settings import DEFAULT_STAGES, SolveSettings
+from fit.solving.solve import fit_guess
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 FRAMES = (1, 2, 4, 5, 7, 8)
@@ -127,8 +129,8 @@ def _timed_fits(frames, settings) -> dict:
 
 
 def _recovery(settings: SolveSettings) -> dict:
-    from fit._toon import ToonRenderer
-    from fit.recovery import bench_configurations, recover
+    from fit.bench.recovery import bench_configurations, recover
+    from fit.rendering.toon import ToonRenderer
 
     renderer = ToonRenderer()
     try:

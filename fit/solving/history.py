@@ -17,11 +17,13 @@ import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
-from fit.extract import Target
-from fit.formats import Camera
-from fit.init import first_guess
-from fit.loss import encode, residuals
-from fit.solve import SolveSettings, make_data, pairs_for, stage_edge_px
+from fit.extraction.target import Target
+from fit.io.keyframes import Camera
+from fit.solving.init import first_guess
+from fit.solving.loss import encode, residuals
+from fit.solving.optimise import pairs_for
+from fit.solving.settings import SolveSettings, stage_edge_px
+from fit.solving.stage_data import make_data
 
 
 def loss_history(

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fit.formats import BundleTrack, KeyframeFile
+from fit.io.keyframes import BundleTrack, KeyframeFile
 from model import Topology, build_mesh, interpolate_pose, mesh_faces, stack_poses
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import statistics
 import sys
 
-from fit.recovery import (
+from fit.bench.recovery import (
     DRAW_SHIFTS,
     Recovery,
     bench_configurations,
@@ -31,7 +31,7 @@ from fit.recovery import (
     summary,
     with_starts_shifted,
 )
-from fit.solve import thorough_settings
+from fit.solving.settings import thorough_settings
 
 SIZE = 512
 BUNDLES = 20
@@ -42,7 +42,7 @@ def bench_recovery(
 ) -> dict:
     from tqdm import tqdm
 
-    from fit._toon import ToonRenderer
+    from fit.rendering.toon import ToonRenderer
 
     settings = thorough_settings((size, size))
     configs = bench_configurations(size, bundles)

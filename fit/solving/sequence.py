@@ -21,12 +21,20 @@ from pathlib import Path
 import equinox as eqx
 import numpy as np
 
-from fit._io import HairfitError
-from fit.extract import Target
-from fit.formats import BundleTrack, Camera, Keyframe, KeyframeFile, load_keyframes, save_keyframes
-from fit.init import first_guess, frame_camera
-from fit.loss import FitParams, encode
-from fit.solve import FitResult, SolveSettings, fit_frame
+from fit.errors import HairfitError
+from fit.extraction.target import Target
+from fit.io.keyframes import (
+    BundleTrack,
+    Camera,
+    Keyframe,
+    KeyframeFile,
+    load_keyframes,
+    save_keyframes,
+)
+from fit.solving.init import first_guess, frame_camera
+from fit.solving.loss import FitParams, encode
+from fit.solving.settings import FitResult, SolveSettings
+from fit.solving.solve import fit_frame
 
 CHILD_PENALTY = 0.01
 """IoU one more child must gain to be kept by `--children auto`."""
@@ -73,7 +81,7 @@ def estimate_children(targets: Sequence[Target]) -> int:
 
 
 def _params_of_keyframe(kf: Keyframe, track: BundleTrack) -> FitParams:
-    from fit.init import FirstGuess
+    from fit.solving.init import FirstGuess
 
     guess = FirstGuess(
         track.topology,

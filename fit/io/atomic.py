@@ -1,4 +1,4 @@
-"""Files in and out: atomic writes, and the one error type the command line reports.
+"""Atomic writes: a temporary file in the same folder, then a rename.
 
 `architecture.md` (failure policy): bad input gets one clear message that names the file and
 the problem; outputs are written atomically (temporary file, then rename) so a crash never
@@ -17,7 +17,6 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
-from fit.errors import HairfitError  # noqa: F401  (re-exported while modules move)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:

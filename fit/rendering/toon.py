@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fit._io import HairfitError
+from fit.errors import HairfitError
 
 _INSTALL_HINT = (
     "install libEGL and Mesa's OpenGL drivers (Debian/Ubuntu: apt-get install libegl1 "

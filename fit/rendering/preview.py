@@ -21,8 +21,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fit._io import HairfitError, atomic_write_bytes
-from fit._toon import Mesh, PixelCamera, ToonRenderer, ToonStyle, area_weighted_normals
+from fit.errors import HairfitError
+from fit.io.atomic import atomic_write_bytes
+from fit.rendering.toon import Mesh, PixelCamera, ToonRenderer, ToonStyle, area_weighted_normals
 
 MODES = ("toon", "silhouette", "overlay")
 TURNTABLE_SECONDS = 2.0
@@ -44,7 +45,7 @@ def parse_background(text: str) -> tuple[float, float, float, float]:
 
 def keyframe_meshes(keyframes, frame: float) -> list[Mesh]:
     """Every bundle of a `KeyframeFile` at (fractional) `frame`, as renderer meshes."""
-    from fit.animation import meshes_at
+    from fit.rendering.animation import meshes_at
 
     out = []
     for m in meshes_at(keyframes, frame):
@@ -69,7 +70,7 @@ def animation_frames(keyframes, fps: float | None = None, turntable: bool = Fals
     With `turntable`, the animation is held at its last frame until it lasts at least
     `TURNTABLE_SECONDS`, so that a single keyframe still gets a full orbit.
     """
-    from fit.animation import frame_range
+    from fit.rendering.animation import frame_range
 
     if fps is not None and not fps > 0:
         raise HairfitError(f"--fps must be positive, got {fps}")
@@ -262,7 +263,7 @@ def write_animation(
 
 def load_drawn(path: str | os.PathLike, size: tuple[int, int]) -> np.ndarray:
     """A drawn frame as `(H, W, 3)` uint8 RGB, refused unless it is `size = (W, H)`."""
-    from fit.extract import load_frame
+    from fit.extraction.frame import load_frame
 
     rgb = load_frame(path).rgb
     h, w = rgb.shape[:2]
@@ -295,7 +296,7 @@ def preview(
       per keyframe, `overlay_000.png`, … into the folder `out` (default `<stem>_overlay`).
     Defaults are in the current folder, named after the keyframe file.
     """
-    from fit.formats import load_keyframes
+    from fit.io.keyframes import load_keyframes
 
     if mode not in MODES:
         raise HairfitError(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")

@@ -25,7 +25,7 @@ SIGMA_BLURRY = 16.0  # px²: an early stage, reported alongside
 
 def c1_mesh(size: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (V, 2) and faces (F, 3) of configuration c-1 at `size`², half the frame."""
-    from fit.formats import load_keyframes
+    from fit.io.keyframes import load_keyframes
     from model import OrthographicCamera, build_mesh, mesh_faces
 
     kf = load_keyframes(CONFIG)
