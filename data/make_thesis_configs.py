@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fit.io.keyframes import BundleTrack, Camera, Keyframe, KeyframeFile, save_keyframes
+from fit.io.keyframes import Bundle, Camera, Keyframe, KeyframeFile, save_keyframes
 from model import Topology
 
 HERE = Path(__file__).resolve().parent / "thesis"
@@ -43,7 +43,7 @@ def camera(size: int = 256) -> Camera:
 def config_file(q: int, u: float, ratios: list[float], beta: float) -> KeyframeFile:
     topology = Topology.for_taper(0.0, 0.6, children=q)
     keyframe = Keyframe(0.0, GUIDE, SUB_AXES, u, np.asarray(ratios), beta, np.zeros((q, 4, 3)))
-    bundle = BundleTrack("lock", topology, 0.12, 0.06, 0.0, 0.6, [keyframe])
+    bundle = Bundle("lock", topology, 0.12, 0.06, 0.0, 0.6, [keyframe])
     return KeyframeFile(24.0, camera(), [bundle])
 
 

@@ -1,8 +1,102 @@
-"""hairfit's world-facing side: drawn frames, keyframe files, solvers, previews, the CLI.
+"""hairfit: drawn anime key frames of hair in, 3D keyframes of the branching bundle out.
 
-`fit` imports `model` (the pure JAX forward model); `model` never imports `fit`.
+The public API, every job of the `hairfit` command in memory (arrays or paths in, typed
+results out; files written only where an `out` is given):
+
+- `load_frame(image)` → `Frame`: a drawn frame, alpha composited onto white.
+- `extract_lock(image, seed=…)` → `Target`: one lock's mask, contour, tips, root, children.
+- `fit_frames(frames, seed=…)` → `FitFrames`: one lock fitted through frames, as keyframes.
+- `score(keyframes, frames, masks=…)`: IoU, boundary F, chamfer, Hausdorff per frame.
+- `render(keyframes)` → RGBA frames; `preview(keyframes, out=…)` writes GIF/MP4/PNGs.
+- `export(keyframes, out, format="glb"|"obj")`: glTF 2.0 with morph targets, or OBJ.
+- `load_keyframes`, `save_keyframes` and the records `KeyframeFile`, `Bundle`,
+  `Keyframe`, `Camera`, `Head`; `read_mask`, `save_mask`; `HairfitError`.
+
+Stages (`docs/architecture.md`): `fit.extraction` (drawn frame → target), `fit.solving`
+(target → keyframes), `fit.rendering` (keyframes → pictures), `fit.io` (files),
+`fit.scoring`, `fit.bench`, and `fit.cli` on top. `fit` imports `model` (the pure JAX
+forward model); `model` never imports `fit`. Names load on first use, so `hairfit --help`
+does not pay for JAX.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 from fit.errors import HairfitError
 
-__all__ = ["HairfitError"]
+_PUBLIC = {
+    "load_frame": "fit.extraction.frame",
+    "Frame": "fit.extraction.frame",
+    "extract_lock": "fit.api",
+    "Target": "fit.extraction.target",
+    "fit_frames": "fit.api",
+    "FitFrames": "fit.api",
+    "FrameReport": "fit.solving.sequence",
+    "score": "fit.api",
+    "render": "fit.api",
+    "preview": "fit.api",
+    "export": "fit.api",
+    "load_keyframes": "fit.io.keyframes",
+    "save_keyframes": "fit.io.keyframes",
+    "KeyframeFile": "fit.io.keyframes",
+    "Bundle": "fit.io.keyframes",
+    "Keyframe": "fit.io.keyframes",
+    "Camera": "fit.io.keyframes",
+    "Head": "fit.io.keyframes",
+    "read_mask": "fit.io.masks",
+    "save_mask": "fit.io.masks",
+}
+
+__all__ = [
+    "HairfitError",
+    "load_frame",
+    "Frame",
+    "extract_lock",
+    "Target",
+    "fit_frames",
+    "FitFrames",
+    "FrameReport",
+    "score",
+    "render",
+    "preview",
+    "export",
+    "load_keyframes",
+    "save_keyframes",
+    "KeyframeFile",
+    "Bundle",
+    "Keyframe",
+    "Camera",
+    "Head",
+    "read_mask",
+    "save_mask",
+]
+
+if TYPE_CHECKING:
+    from fit.api import FitFrames, export, extract_lock, fit_frames, preview, render, score
+    from fit.extraction.frame import Frame, load_frame
+    from fit.extraction.target import Target
+    from fit.io.keyframes import (
+        Bundle,
+        Camera,
+        Head,
+        Keyframe,
+        KeyframeFile,
+        load_keyframes,
+        save_keyframes,
+    )
+    from fit.io.masks import read_mask, save_mask
+    from fit.solving.sequence import FrameReport
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'fit' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

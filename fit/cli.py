@@ -90,21 +90,16 @@ def extract(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
-    from fit.extraction.frame import load_frame
-    from fit.extraction.lock import extract_lock
-    from fit.io.masks import read_mask, save_mask
+    from fit.api import extract_lock
+    from fit.io.masks import save_mask
 
-    chosen = [v for v in (seed, color, mask) if v is not None]
-    if len(chosen) != 1:
-        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
-    image = load_frame(frame)
-    root_xy = parse_xy(root, "--root") if root is not None else None
-    if seed is not None:
-        target = extract_lock(image, seed=parse_xy(seed, "--seed"), root=root_xy)
-    elif color is not None:
-        target = extract_lock(image, color=color, root=root_xy)
-    else:
-        target = extract_lock(image, mask=read_mask(mask), root=root_xy)
+    target = extract_lock(
+        frame,
+        seed=parse_xy(seed, "--seed") if seed is not None else None,
+        color=color,
+        mask=mask,
+        root=parse_xy(root, "--root") if root is not None else None,
+    )
     if out is not None:
         save_mask(out, target.mask)
     if json_out:
@@ -168,76 +163,12 @@ def fit(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
-    import dataclasses
     from pathlib import Path
 
     from tqdm import tqdm
 
-    from fit.extraction.frame import load_frame
-    from fit.extraction.lock import extract_lock
-    from fit.io.keyframes import load_keyframes
-    from fit.io.masks import read_mask
-    from fit.solving import settings as solve
-    from fit.solving.init import frame_camera
-    from fit.solving.sequence import choose_children, estimate_children, fit_sequence
+    from fit.api import fit_frames
 
-    if masks and seed is not None:
-        raise HairfitError("give either --masks or --seed, not both")
-    if not masks and seed is None:
-        raise HairfitError("give --seed X,Y (a pixel inside the lock) or --masks MASK...")
-    if masks and len(masks) != len(frames):
-        raise HairfitError(f"--masks: {len(masks)} mask(s) for {len(frames)} frame(s)")
-    if solver not in ("bfgs", "lm"):
-        raise HairfitError(f"--solver must be bfgs or lm, got {solver!r}")
-    if not 0.0 <= line_width <= 64.0:
-        raise HairfitError(f"--line-width must be between 0 and 64 pixels, got {line_width}")
-    if line_outside and line_width == 0.0:
-        raise HairfitError("--line-outside needs --line-width")
-    q: int | str | None = None
-    if children is not None:
-        if children == "auto":
-            q = "auto"
-        else:
-            try:
-                q = int(children)
-            except ValueError:
-                raise HairfitError(
-                    f"--children takes a number ≥ 1 or auto, got {children!r}"
-                ) from None
-            if q < 1:
-                raise HairfitError(f"--children must be ≥ 1, got {q}")
-    root_xy = parse_xy(root, "--root") if root is not None else None
-    seed_xy = parse_xy(seed, "--seed") if seed is not None else None
-    targets = []
-    for k, name in enumerate(frames):
-        image = load_frame(name)
-        if masks:
-            target = extract_lock(image, mask=read_mask(masks[k]), root=root_xy)
-        else:
-            target = extract_lock(image, seed=seed_xy, root=root_xy)
-        targets.append(target)
-    init_kf = load_keyframes(init) if init is not None else None
-    line = solve.LineArt(line_width, outside=line_outside)
-    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
-    if thorough:
-        shipped = settings
-        settings = solve.thorough_settings(targets[0].image_size, solver=solver, line=line)
-        if settings == shipped:  # said, so that the flag is not silently a no-op
-            typer.echo(
-                "hairfit: --thorough: frames up to 256 px are fitted with the shipped settings "
-                "unless their line is drawn outside the shape (--line-outside, toon renders): "
-                "on drawn frames the thorough ones fitted looser",
-                err=True,
-            )
-    scores = None
-    if q == "auto":
-        estimate = estimate_children(targets)
-        probe = max(range(len(targets)), key=lambda k: (targets[k].children, -k))
-        camera = init_kf.camera if init_kf else frame_camera(targets[0].image_size, targets[0].root)
-        quick = dataclasses.replace(settings, stages=settings.stages[:2])
-        q, scores = choose_children(
-            targets[probe], camera, [estimate - 1, estimate, estimate + 1], quick
-        )
     bar = tqdm(total=len(frames), desc="fit", unit="frame", file=sys.stderr, disable=None)
 
     def on_frame(report):
@@ -245,31 +176,31 @@ def fit(
         bar.set_postfix_str(f"{Path(report.frame).name} IoU {report.iou:.3f}")
 
     try:
-        kf, reports = fit_sequence(
-            targets,
+        result = fit_frames(
             list(frames),
-            out,
-            children=q,
-            init=init_kf,
+            seed=parse_xy(seed, "--seed") if seed is not None else None,
+            masks=list(masks) if masks else None,
+            root=parse_xy(root, "--root") if root is not None else None,
+            children=children,
+            init=init,
+            solver=solver,
+            line_width=line_width,
+            line_outside=line_outside,
+            thorough=thorough,
+            out=out,
             resume=resume,
-            settings=settings,
             on_frame=on_frame,
+            on_note=lambda line: typer.echo(f"hairfit: {line}", err=True),
         )
     finally:
         bar.close()
+    kf, reports = result.keyframes, result.reports
     bundle = kf.bundles[0]
     for r in reports:
         if r.fallback:
             typer.echo(f"hairfit: {r.frame}: {r.message}", err=True)
     if json_out:
-        obj = {
-            "out": out,
-            "children": bundle.topology.children,
-            "frames": [r.as_dict() for r in reports],
-        }
-        if scores is not None:
-            obj["children_scores"] = {str(k): round(v, 5) for k, v in scores.items()}
-        emit_json(obj)
+        emit_json({"out": out, **result.as_json()})
     else:
         for r in reports:
             typer.echo(
@@ -285,7 +216,7 @@ def fit(
 
 @app.command()
 def score(
-    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes JSON)"),
     frames: list[str] = typer.Option(
         ..., "--frames", help="the drawn frames, one per keyframe, in order"
     ),
@@ -298,12 +229,14 @@ def score(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Score each keyframe's silhouette against the drawn lock: IoU, boundary F (2 px), chamfer, Hausdorff95."""
-    from fit.scoring import score_keyframe_file
+    from fit.api import score as score_keyframes
 
-    if masks and seed is not None:
-        raise HairfitError("give either --masks or --seed, not both")
-    xy = parse_xy(seed, "--seed") if seed is not None else None
-    result = score_keyframe_file(keyframes, list(frames), list(masks) if masks else None, xy)
+    result = score_keyframes(
+        keyframes,
+        list(frames),
+        masks=list(masks) if masks else None,
+        seed=parse_xy(seed, "--seed") if seed is not None else None,
+    )
     if json_out:
         emit_json(result)
         return
@@ -320,7 +253,7 @@ def score(
 
 @app.command()
 def preview(
-    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes JSON)"),
     frames: list[str] | None = typer.Option(
         None, "--frames", help="drawn frames for --mode overlay, one per keyframe"
     ),
@@ -346,14 +279,9 @@ def preview(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Render the keyframes: a toon animation, each keyframe's silhouette, or overlays on the drawn frames."""
-    from fit.rendering.preview import parse_background
-    from fit.rendering.preview import preview as run_preview
-    from fit.rendering.toon import ToonStyle
+    from fit.api import preview as write_preview
 
-    if not outline >= 0:
-        raise HairfitError(f"--outline must be ≥ 0 pixels, got {outline}")
-    style = ToonStyle(outline_px=outline, background=parse_background(background))
-    summary = run_preview(
+    summary = write_preview(
         keyframes,
         frames=list(frames) if frames else None,
         out=out,
@@ -361,7 +289,8 @@ def preview(
         size=size,
         mode=mode,
         turntable=turntable,
-        style=style,
+        outline=outline,
+        background=background,
         progress=not json_out,
     )
     if json_out:
@@ -373,7 +302,7 @@ def preview(
 
 @app.command()
 def export(
-    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes/1 JSON)"),
+    keyframes: str = typer.Argument(..., help="keyframe file (hairfit.keyframes JSON)"),
     out: str = typer.Option(..., "--out", help="FILE.glb, or a folder with --format obj"),
     format: str = typer.Option(
         "glb", "--format", help="glb (baked morph targets) or obj (one per keyframe)"
@@ -384,18 +313,9 @@ def export(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Export keyframes as glTF 2.0 (animation baked as morph targets) or as OBJ files."""
-    from fit.io.export import export_glb, export_obj
-    from fit.io.keyframes import load_keyframes
+    from fit.api import export as write_export
 
-    if fps is not None and fps <= 0:
-        raise HairfitError(f"--fps must be positive, got {fps}")
-    kf = load_keyframes(keyframes)
-    if format == "obj":
-        paths = [str(p) for p in export_obj(kf, out)]
-    elif format == "glb":
-        paths = [str(export_glb(kf, out, fps))]
-    else:
-        raise HairfitError(f"--format must be glb or obj, got {format!r}")
+    paths = [str(p) for p in write_export(keyframes, out, format=format, fps=fps)]
     if json_out:
         emit_json({"files": paths})
     else:

@@ -1,74 +1,46 @@
 """`hairfit bench`: the performance figures, as a table and JSON (`architecture.md`).
 
-Each section is a function returning a flat dict of figures; times are medians over
-repeated calls after compilation. Figures are meant to be read as ratios against the
-baselines measured in the same run, since these machines are shared and noisy.
+Each bench is a module of this package with one function returning a flat dict of
+figures; `BENCHES` names them, imported only when run (so `hairfit bench model` does not
+pay for the GL or solver imports). Times are medians over repeated calls after
+compilation, to be read as ratios against baselines measured in the same run: these
+machines are shared and noisy.
 """
 
 from __future__ import annotations
 
-import statistics
-import time
-from collections.abc import Callable
+import importlib
 
 from fit.errors import HairfitError
 from fit.io.atomic import atomic_write_json
 
-
-def median_seconds(fn: Callable[[], object], repeats: int = 50, min_seconds: float = 0.5) -> float:
-    """Median wall time of `fn()` (which must block until its result is ready)."""
-    times = []
-    start = time.perf_counter()
-    while len(times) < repeats or (
-        time.perf_counter() - start < min_seconds and len(times) < 10000
-    ):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+BENCHES = {
+    "model": "fit.bench.model:bench_model",
+    "raster": "fit.bench.raster:bench_raster",
+    "preview": "fit.bench.preview:bench_preview",
+    "fit": "fit.bench.fitting:bench_fit",
+    "recovery": "fit.bench.accuracy:bench_recovery",
+}
+"""Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min)."""
 
 
-def _sections() -> dict[str, Callable[[], dict]]:
-    # Imported lazily so `hairfit bench model` does not pay for the GL or solver imports.
-    def model():
-        from fit.bench.model import bench_model
-
-        return bench_model()
-
-    def preview():
-        from fit.bench.preview import bench_preview
-
-        return bench_preview()
-
-    def fit():
-        from fit.bench.fitting import bench_fit
-
-        return bench_fit()
-
-    def raster():
-        from fit.bench.raster import bench_raster
-
-        return bench_raster()
-
-    def recovery():
-        from fit.bench.recovery_bench import bench_recovery
-
-        return bench_recovery()
-
-    return {"model": model, "preview": preview, "raster": raster, "fit": fit, "recovery": recovery}
+def bench_function(name: str):
+    """The function of bench `name` (imported now)."""
+    module, function = BENCHES[name].split(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def run_bench(section: str, json_file: str | None) -> dict:
-    sections = _sections()
-    names = list(sections) if section == "all" else [section]
-    unknown = [n for n in names if n not in sections]
+    """Run bench `section` (or `all`), print each table, and write them all as JSON."""
+    names = list(BENCHES) if section == "all" else [section]
+    unknown = [n for n in names if n not in BENCHES]
     if unknown:
         raise HairfitError(
-            f"bench: unknown section {unknown[0]!r}; choose from {', '.join(sections)} or all"
+            f"bench: unknown section {unknown[0]!r}; choose from {', '.join(BENCHES)} or all"
         )
     results = {}
     for name in names:
-        results[name] = sections[name]()
+        results[name] = bench_function(name)()
         _print_table(name, results[name])
     if json_file:
         atomic_write_json(json_file, results)

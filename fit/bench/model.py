@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fit.bench import median_seconds
+from fit.bench.timing import median_seconds
 from model import Pose, Shape, Topology, build_mesh, mesh_faces, mesh_function
 
 BATCH = 1024

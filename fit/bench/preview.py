@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fit.bench import median_seconds
+from fit.bench.timing import median_seconds
 
 SIZE = 512
 
@@ -27,7 +27,7 @@ SIZE = 512
 def _keyframe_file():
     """Fig 3.1 (c-2) as `data/make_thesis_configs.py` writes it (built here, so an installed
     hairfit benchmarks without the repository's data folder)."""
-    from fit.io.keyframes import BundleTrack, Camera, Keyframe, KeyframeFile
+    from fit.io.keyframes import Bundle, Camera, Keyframe, KeyframeFile
     from model import Topology
 
     guide = np.array([[0.0, 0.0, 0.0], [0.06, -0.33, 0.0], [0.12, -0.66, 0.04], [0.04, -1.0, 0.08]])
@@ -35,7 +35,7 @@ def _keyframe_file():
     ratios = np.array([0.6, 0.2, 0.2])
     keyframe = Keyframe(0.0, guide, sub_axes, 0.5, ratios, 0.0, np.zeros((3, 4, 3)))
     topology = Topology.for_taper(0.0, 0.6, children=3)
-    bundle = BundleTrack("lock", topology, 0.12, 0.06, 0.0, 0.6, [keyframe])
+    bundle = Bundle("lock", topology, 0.12, 0.06, 0.0, 0.6, [keyframe])
     return KeyframeFile(24.0, Camera.orthographic(160.0, (128.0, 48.0), (256, 256)), [bundle])
 
 

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fit.bench import median_seconds
+from fit.bench.timing import median_seconds
 
 CONFIG = Path(__file__).resolve().parent.parent / "data" / "thesis" / "fig3_1c1_q3.json"
 SIGMA = 1.0  # px²: the sharp end of a fit, where most iterations are spent

@@ -149,9 +149,7 @@ def beta_observable(config: Configuration, renderer) -> bool:
     beta = float(config.pose.beta)
     step = math.radians(BETA_TOLERANCE_DEG)
     base = silhouette(config, renderer)
-    return any(
-        iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step)
-    )
+    return any(iou(base, silhouette(config, renderer, beta + d)) < IOU_BAR for d in (-step, step))
 
 
 def _beta_distances(fitted: float, truth: float) -> list[float]:

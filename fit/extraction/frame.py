@@ -1,4 +1,9 @@
-"""Decode a drawn frame: PNG/JPEG/…, alpha composited onto white (`architecture.md`, failure policy)."""
+"""Drawn frames decoded: file or array → RGB on white (architecture.md, "Data flow", fit/extract).
+
+Images are NumPy arrays, row-major ``(H, W, 3)`` RGB ``uint8``; masks are ``(H, W)`` bool.
+Bad input (missing, unreadable, too small or too large) is refused with one message naming
+the file, and the size is checked from the header before decoding ("Failure policy").
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,43 @@
-"""One lock taken out of a drawn frame by a seed pixel (`architecture.md`, `fit/extract`)."""
+"""One lock taken out of a drawn frame, by seed, colour or mask (architecture.md, "Data flow",
+fit/extract).
+
+Conventions
+-----------
+- Points are ``(x, y)`` in continuous pixel coordinates: the pixel in row ``i``, column ``j``
+  covers ``[j, j+1) x [i, i+1)``, so its centre is ``(j + 0.5, i + 0.5)`` (the keyframe
+  file's camera convention).
+- The lock owns half of its outline stroke: its mask boundary runs along the centre of the
+  line art, so two locks that share a line tile the plane without a gap or an overlap.
+
+How a lock is found (`extract_lock`)
+------------------------------------
+1. *Ink* (`fit.extraction.regions`): line art is what is darker than its surroundings at
+   the scale of a stroke: a morphological black-hat of Lab lightness, relative to the local
+   lightness (light pencil lines on white count, a shadow band on blonde hair does not).
+2. *Cores* (`fit.extraction.regions`): gaps in the line art are bridged where two stroke
+   ends face each other a gap apart (so a tip too thin for a core is not flooded through a
+   gap beside it); the ink-free space is eroded by a disc wider than the largest line gap
+   (`MAX_GAP_PX`): gaps no longer connect regions, and each connected core is a marker.
+3. *Watershed* (`fit.extraction.regions`) of the blurred ink from those markers: every
+   pixel, ink included, goes to the core it reaches through the least ink, so region
+   boundaries settle on the centre of each stroke and thin tips (erased by the erosion)
+   come back to their lock. Ink-free pockets that the erosion erased whole (a sliver of
+   background or of a neighbour shut in between two outlines) get markers of their own.
+4. *Merge*: a lock cut into several cores by a narrow neck (not by a line) is joined again
+   (`_grow_through_necks`: neighbouring regions whose shared border is mostly ink-free).
+   A pocket that touches the lock only through a pinch (a thin tip) joins it too; a sliver
+   that shares a whole side with the lock does not, unless it is a child shut in by its
+   outline and an inner contour (`_claim_pockets_and_children`). Tips narrower than their
+   outline, whose two strokes merged into one line, are claimed from the ink's skeleton
+   (`_claim_tip_strokes`).
+5. *Settle*: within `_SETTLE_PX` of the boundary, a second watershed of the ink coverage
+   (grey value relative to each side's plateau) moves the boundary onto the stroke's centre
+   line, which the darkness alone misplaces towards dark hair (`_settle_on_line_centre`).
+
+Then `fit.extraction.target.target_from_mask` turns the mask into the fitter's target
+(step 6). Steps 1-5 run on the frame upsampled twice (for frames up to 1024 px), so the
+boundary is placed to half a pixel before the mask is averaged back to the frame's size.
+"""
 
 from __future__ import annotations
 
@@ -36,27 +75,9 @@ from fit.extraction.target import Target, target_from_mask
 
 BOUNDARY_BIAS_PX = 0.1
 """How far outside the centre of its outline stroke the extraction puts a lock's boundary,
-on average (frame pixels): the boundary is placed on a grid twice as fine and averaged
-back with half-covered pixels counted in. Measured on `fit.recovery`'s 20 toon drawings:
-their keyframes' closed silhouettes (`fit.solve.LineArt`) against the extraction reach
-IoU median 0.9774 at 256² and 0.9902 at 512² with no bias modelled; 0.9803 and 0.9919 with
-0.05 px, 0.9826 and 0.9921 with 0.1, 0.9807 and 0.9905 with 0.15 (`LineArt.bias`: modelled
-by `fit.solve.thorough_settings`, left out by the shipped settings; see there why). Since a
-tip drawn in line only is kept beside a sliver (`_claim_tip_strokes`), 0.9829 at 256² with
-0.1 (min 0.9641); the rest as they were (a side's plateau read from 1 px deep gave 0.9840
-and 0.9918, but fits farther off: `_PLATEAU_PX`). Measured directly
-(`fit.recovery.boundary_offset`, medians over the 20): 0.091 px out at 256², 0.088 at
-512² (0.274 and 0.257 px off on average). It comes from the averaging back: on the finer
-grid the boundary lies 0.07-0.08 px inside the line's middle, and a pixel half covered
-there is counted in (an edge along the grid's axes through a pixel's middle gains half a
-pixel). Fitting that finer boundary instead (its coverage, 0.139 and 0.125 px off on
-average), moved out by the difference (0.15 px) so that the fits' IoU against the mask
-held, brought the ratios closer but `u` farther: fitted from their true keyframes at 512²
-(`fit.solve.thorough_settings`), the 15 split bundles' ratios came within 0.023 (0.038 on
-this mask) but `u` within only 0.032 (0.018), and from their first guesses (one draw,
-stopped after 16) `u` missed its bar on two, bundles 7 and 10 (0.040 and 0.032; 0.003 and
-0.029 on this mask). Where a gap opens, its apex lies a pixel or so off the keyframe's on
-both grids alike (bundle 10: one gap's too early, the other's too late)."""
+on average (frame pixels). It comes from averaging back: the boundary is placed on a grid
+twice as fine, and a pixel half covered there is counted in (`downscale_mask`). A fit may
+model it (`fit.solving.settings.LineArt.bias`); experiments.md has the measurements."""
 
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
@@ -257,17 +278,8 @@ def _claim_tip_strokes(
 
 # How far (frame px) the boundary may move to settle on its stroke's centre.
 _SETTLE_PX = 1.5
-# How deep (frame px) a side's plateau is read. At 1 px, on `fit.recovery`'s 20 toon
-# drawings, the keyframes' closed silhouettes scored closer to the extraction at 256² (with
-# `BOUNDARY_BIAS_PX`: IoU median 0.9840, min 0.9752, against 0.9829 and 0.9641: a child
-# 3-4 px wide in the shadow tone has few pixels deeper than 1.5 px and read the lighter tone
-# beside it), but the fits at 512² (`fit.solve.thorough_settings`) came farther from their
-# keyframes: bundle 7's split 0.029 off against 0.003 (its `u` bar is 0.03; one draw),
-# bundle 3's ratios 0.058, 0.067, 0.066 over three draws (0.065 fitted from its true
-# keyframe, against 0.036). A narrow gap read at 1 px takes in pixels its strokes partly
-# cover, so its boundaries settled ~0.4 px inside the children. The lock's side at 1 px
-# and the gaps' at 1.5: bundle 7 0.030, bundle 3 0.047, 0.058, 0.058 (0.043 from the
-# truth); the lock's at half its local thickness (1-1.5 px): 0.030 and 0.060 (one draw).
+# How deep (frame px) a side's plateau is read: as deep as the boundary may move, so a
+# narrow gap's plateau is not read from pixels its strokes partly cover (experiments.md).
 _PLATEAU_PX = _SETTLE_PX
 
 
@@ -332,11 +344,8 @@ _OUTLINED_MARGIN_PX = 16
 a stroke (`MAX_LINE_PX`) and the plateaus' blur (`_ink_cover`, 3σ = 6 px)."""
 OUTLINED_OFFSET_PX = 0.08
 """How far inside the toon outline's outer edge (the keyframe's mesh grown by the line's
-width) the ½ level of the background's share lies, in frame pixels: the distance is moved
-out by as much. Measured on `fit.recovery`'s 20 toon drawings (`boundary_offset(...,
-outlined=True)`, medians): with it the region's edge lies 0.009 px out at 512² and 0.002
-px in at 256², 0.110 and 0.117 px off on average (the mask's edge 0.257 and 0.274 px from
-the keyframe's closed silhouette: whole pixels); without it 0.07-0.08 px in."""
+width) the ½ level of the background's share lies, in frame pixels: `_outlined_distance`
+moves the distance out by as much (measured on the recovery drawings: experiments.md)."""
 
 
 def _outlined_distance(lock: np.ndarray, regions: _Regions, frame: Frame) -> np.ndarray:

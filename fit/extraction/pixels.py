@@ -1,4 +1,8 @@
-"""Pixel-grid helpers shared by the extraction stages: skeleton paths, components, scaling."""
+"""Pixel-grid helpers for extraction: skeleton walks, components, mask downscaling
+(architecture.md, "Data flow", fit/extract).
+
+Pixels are addressed ``(row, col)`` here; skeletons and masks are ``(H, W)`` bool.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 
 
 
 def neighbour_count(skel: np.ndarray) -> np.ndarray:
+    """How many of each pixel's 8 neighbours are set in `skel` (``(H, W)`` int)."""
     k = np.ones((3, 3), np.float32)
     k[1, 1] = 0
     return cv2.filter2D(skel.astype(np.float32), -1, k, borderType=cv2.BORDER_CONSTANT).astype(int)
@@ -64,6 +69,7 @@ def farthest_path(skel: np.ndarray, start: tuple[int, int]) -> list[tuple[int, i
 
 
 def path_length(path: list[tuple[int, int]]) -> float:
+    """Length of a pixel path in pixels (diagonal steps count √2)."""
     if len(path) < 2:
         return 0.0
     p = np.asarray(path, float)
@@ -71,6 +77,8 @@ def path_length(path: list[tuple[int, int]]) -> float:
 
 
 def downscale_mask(mask: np.ndarray, scale: int, shape: tuple[int, int]) -> np.ndarray:
+    """A mask at `scale` times the frame's size back to `shape`: area-averaged, a pixel
+    at least half covered counts in."""
     if scale == 1:
         return mask
     cover = cv2.resize(mask.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
@@ -78,6 +86,8 @@ def downscale_mask(mask: np.ndarray, scale: int, shape: tuple[int, int]) -> np.n
 
 
 def largest_component(mask: np.ndarray, near: tuple[int, int] | None = None) -> np.ndarray:
+    """The 8-connected component of `mask` holding pixel `near` (``(x, y)``), or else the
+    largest one."""
     n, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     if n <= 2:
         return mask.astype(bool)

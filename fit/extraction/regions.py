@@ -1,4 +1,11 @@
-"""Ink and regions of a drawn frame: ink strength, gap links, cores and watershed (`architecture.md`, `fit/extract`)."""
+"""A drawn frame cut into regions by its line art (architecture.md, "Data flow", fit/extract).
+
+Steps 1-3 of how a lock is found (the whole list is in `fit.extraction.lock`): *ink*
+(`_ink_strength`), gap links and *cores* (`_gap_links`, the erosion in `_regions`), the
+*watershed* from the cores and from the pockets the erosion erased (`_pocket_markers`); and
+the helpers of step 4, *merge* (`_grow_through_necks`, `_region_colours`). Everything here
+runs at the working scale: the frame upsampled twice for frames up to 1024 px.
+"""
 
 from __future__ import annotations
 
@@ -49,7 +56,7 @@ def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
     closed = cv2.morphologyEx(light, cv2.MORPH_CLOSE, disc)
     blackhat = closed - light
     # Relative to the local lightness: a pencil line on white is ink, a shadow band on
-    # pale hair (darker by ~15%) is not.
+    # pale hair is not.
     threshold = np.maximum(8.0, 0.25 * closed)
     strength = blackhat / threshold
     ink = strength > 1.0
@@ -252,7 +259,7 @@ def _grow_through_necks(regions: _Regions, label: int) -> np.ndarray:
 
 
 # A pocket whose border with the lock is under this fraction of its whole border hangs
-# off the lock through a pinch (a tip); slivers measured 0.29-0.9, pinched tips 0.10-0.18.
+# off the lock through a pinch (a tip); a sliver shares a whole side with it.
 _TIP_POCKET_SHARE = 0.2
 # A pocket is painted (not the background showing through) when its median colour is at
 # least this far (Lab) from the background's.

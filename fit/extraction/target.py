@@ -1,4 +1,11 @@
-"""A lock's mask → the fitter's target: contour, distance, skeleton, tips, root (`architecture.md`, Targets)."""
+"""A lock's mask → the fitter's target (architecture.md, "Data flow", fit/extract; "Targets").
+
+Step 6 of how a lock is found (steps 1-5 are in `fit.extraction.lock`): `target_from_mask`
+turns the lock's mask into what the fitter matches: contour, signed distance, pruned
+skeleton, tips, branch points, root and child count. Targets carry the frame's size, so a
+fit never mixes resolutions. Points are ``(x, y)`` pixel coordinates, pixel centres at
+``(j + 0.5, i + 0.5)``.
+"""
 
 from __future__ import annotations
 
@@ -38,14 +45,16 @@ class Target:
             (1 for an unsplit lock).
         image_size: ``(H, W)`` of the frame.
         inner_lines: ``(H, W)`` bool, the ink drawn inside the lock more than
-            `INNER_MARGIN_PX` from its outline: where one part passes in front of another,
-            the nearer one's outline (`fit.solve.orient_in_depth` reads which is nearer from
-            it); None where no drawing was seen (a mask given as it is).
+            `fit.extraction.lock.INNER_MARGIN_PX` from its outline: where one part passes
+            in front of another, the nearer one's outline (`fit.solving.depth.orient_in_depth`
+            reads which is nearer from it); None where no drawing was seen (a mask given as
+            it is).
         outlined_distance: ``(H, W)`` float32, signed distance in pixels (as `distance`) to
             where the drawing's background begins around the lock: the lock with the
             outer half of its outline strokes, to a fraction of a pixel (`mask`'s edge is
             whole pixels), and with every gap its strokes fill shut; what
-            `fit.solve.SolveSettings.outlined` fits. None where no drawing was seen.
+            `fit.solving.settings.SolveSettings.outlined` fits. None where no drawing was
+            seen.
     """
 
     mask: np.ndarray
@@ -133,6 +142,7 @@ def _extend_to_boundary(mask: np.ndarray, path: list[tuple[int, int]], back: flo
 
 
 def _radius_near_end(path: list[tuple[int, int]], dist_in: np.ndarray, reach: float) -> float:
+    """The largest inscribed radius along `path` within `reach` px of its end."""
     best = float(dist_in[path[0]])
     length = 0.0
     for a, b in zip(path[:-1], path[1:], strict=False):
@@ -323,7 +333,7 @@ def target_from_mask(
             # A corner branch of the blunt end (shorter than twice the lock's radius there)
             # meets the trunk before `_root_from_branch` has read the trunk's axis: on along
             # the trunk. Else a few pixels of the mask decide between the branch's axis and
-            # the trunk's (lock_020.jpg's root moved 23 px on a 10-pixel change).
+            # the trunk's.
             path = farthest_path(skel, ends[root_end])
         root_xy = _root_from_branch(mask, path, dist_in)
     tips = np.array([p for i, p in enumerate(points) if i != root_end], float).reshape(-1, 2)

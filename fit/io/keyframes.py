@@ -1,127 +1,47 @@
-"""The keyframe file, `hairfit.keyframes/1` (`architecture.md`, "The keyframe file").
+"""The keyframe file, `hairfit.keyframes/2` (`architecture.md`, "The keyframe file").
 
-JSON, validated on load with pydantic: an invalid file is refused with the field's path
-and the reason; a file written by `save_keyframes` reads back to the same values and
-writes out byte-identical. Field names and meanings are a contract other tools read.
+JSON, validated on load against `keyframes.schema.json` (JSON Schema, the contract other
+tools read) and the checks a schema cannot state (ratios summing to 1, lists as long as
+the topology says, sorted keyframes, unique names). An invalid file is refused with the
+field's path and the reason; a file written by `save_keyframes` reads back to the same
+values and writes out byte-identical. Version 1 files (no `kind`, no `head`) still load.
+
+`Keyframe`, `Bundle` and `KeyframeFile` are the one record of each concept in `fit`: the
+solver's results, the file, the preview and the export all use them. The model's `Pose`
+and `Shape` are made from them at the model's boundary (`Keyframe.pose`, `Bundle.shape`).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
 
+import jsonschema
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from fit.errors import HairfitError
 from fit.io.atomic import atomic_write_text
 from model import Pose, Shape, Topology
 
-FORMAT = "hairfit.keyframes/1"
+FORMAT = "hairfit.keyframes/2"
+"""The version this hairfit writes."""
+READS = ("hairfit.keyframes/1", FORMAT)
+"""The versions this hairfit reads."""
 RATIO_SUM_TOLERANCE = 1e-6
-
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+KINDS = ("lock", "cap")
+"""A bundle is a lock of hair, or the scalp cap behind the locks."""
 
 
-class CameraModel(_Strict):
-    type: Literal["orthographic", "perspective"]
-    image_size: Annotated[
-        list[Annotated[int, Field(ge=1, le=8192)]], Field(min_length=2, max_length=2)
-    ]
-    matrix: Annotated[
-        list[Annotated[list[float], Field(min_length=4, max_length=4)]],
-        Field(min_length=3, max_length=3),
-    ]
-
-
-class TopologyModel(_Strict):
-    sides: int = Field(ge=4, description="vertices per ring, even")
-    rings: int = Field(ge=1)
-    child_rings: int = Field(ge=1)
-    control_points: int = Field(ge=4)
-    children: int = Field(ge=1)
-
-    @model_validator(mode="after")
-    def _even_sides(self):
-        if self.sides % 2:
-            raise ValueError(f"sides must be even, got {self.sides}")
-        return self
-
-
-class SectionModel(_Strict):
-    a: float = Field(gt=0)
-    b: float = Field(gt=0)
-
-
-class TaperModel(_Strict):
-    peak: float = Field(ge=0, le=1)
-    exponent: float = Field(ge=0)
-
-
-class KeyframeModel(_Strict):
-    frame: float
-    control_points: list[Vec3]
-    sub_axes: list[Vec3]
-    u: float = Field(ge=0, le=1)
-    ratios: list[Annotated[float, Field(gt=0)]] = Field(min_length=1)
-    beta: float
-    child_offsets: list[list[Vec3]]
-
-    @model_validator(mode="after")
-    def _ratios_sum_to_one(self):
-        total = math.fsum(self.ratios)
-        if abs(total - 1.0) > RATIO_SUM_TOLERANCE:
-            raise ValueError(f"ratios must sum to 1 (within {RATIO_SUM_TOLERANCE}), got {total!r}")
-        return self
-
-
-class BundleModel(_Strict):
-    name: str
-    topology: TopologyModel
-    section: SectionModel
-    taper: TaperModel
-    keyframes: list[KeyframeModel] = Field(min_length=1)
-
-    @model_validator(mode="after")
-    def _lengths_match_topology(self):
-        c, q = self.topology.control_points, self.topology.children
-        frames = [k.frame for k in self.keyframes]
-        if frames != sorted(frames):
-            raise ValueError(f"keyframes must be sorted by frame, got frames {frames}")
-        for i, k in enumerate(self.keyframes):
-            where = f"keyframes.{i}"
-            if len(k.control_points) != c:
-                raise ValueError(
-                    f"{where}.control_points: {len(k.control_points)} points, topology.control_points is {c}"
-                )
-            if len(k.sub_axes) != c:
-                raise ValueError(
-                    f"{where}.sub_axes: {len(k.sub_axes)} vectors, topology.control_points is {c}"
-                )
-            if len(k.ratios) != q:
-                raise ValueError(
-                    f"{where}.ratios: {len(k.ratios)} ratios, topology.children is {q}"
-                )
-            if len(k.child_offsets) != q or any(len(o) != c for o in k.child_offsets):
-                raise ValueError(
-                    f"{where}.child_offsets: must be {q} lists of {c} offsets (children × control_points)"
-                )
-        return self
-
-
-class KeyframeFileModel(_Strict):
-    format: Literal["hairfit.keyframes/1"]
-    fps: float = Field(gt=0)
-    camera: CameraModel
-    bundles: list[BundleModel] = Field(min_length=1)
+@functools.cache
+def schema() -> dict:
+    """The keyframe file's JSON Schema (`fit/io/keyframes.schema.json`)."""
+    text = resources.files("fit.io").joinpath("keyframes.schema.json").read_text("utf-8")
+    return json.loads(text)
 
 
 # ---------------------------------------------------------------- runtime records
@@ -193,8 +113,9 @@ class Keyframe:
 
 
 @dataclass(frozen=True, eq=False)  # hashed by identity: evaluation caches key on it
-class BundleTrack:
-    """One bundle of the file: topology, section `a, b`, taper `peak, exponent`, keyframes."""
+class Bundle:
+    """One bundle of the file: topology, section `a, b`, taper `peak, exponent`, keyframes,
+    and its `kind` (`"lock"` or `"cap"`)."""
 
     name: str
     topology: Topology
@@ -203,6 +124,7 @@ class BundleTrack:
     peak: float
     exponent: float
     keyframes: list[Keyframe]
+    kind: str = "lock"
 
     def shape(self) -> Shape:
         """The model's `Shape` (JAX's default float dtype)."""
@@ -212,10 +134,21 @@ class BundleTrack:
 
 
 @dataclass(frozen=True)
+class Head:
+    """The head as an ellipsoid: `center` `(3,)` and semi-axes `radii` `(3,)`, world units."""
+
+    center: tuple[float, float, float]
+    radii: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class KeyframeFile:
+    """A whole file: frame rate, camera, bundles, and the head where a hairstyle has one."""
+
     fps: float
     camera: Camera
-    bundles: list[BundleTrack] = field(default_factory=list)
+    bundles: list[Bundle] = field(default_factory=list)
+    head: Head | None = None
 
     @property
     def frames(self) -> list[float]:
@@ -223,25 +156,89 @@ class KeyframeFile:
         return sorted({k.frame for b in self.bundles for k in b.keyframes})
 
 
-def _parse_error(path: str, error: ValidationError) -> HairfitError:
-    first = error.errors()[0]
-    where = ".".join(str(p) for p in first["loc"]) or "(top level)"
-    message = first["msg"].removeprefix("Value error, ")
-    more = f" (and {error.error_count() - 1} more problems)" if error.error_count() > 1 else ""
-    return HairfitError(f"{path}: invalid keyframe file: {where}: {message}{more}")
+def _where(path) -> str:
+    return ".".join(str(p) for p in path) or "(top level)"
+
+
+def _non_finite(data, path=()):
+    """The path of the first non-finite number in decoded JSON, or None."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return path, data
+    items = (
+        data.items()
+        if isinstance(data, dict)
+        else enumerate(data)
+        if isinstance(data, list)
+        else ()
+    )
+    for key, value in items:
+        found = _non_finite(value, (*path, key))
+        if found:
+            return found
+    return None
+
+
+def _schema_problem(data) -> str | None:
+    found = _non_finite(data)
+    if found:
+        return f"{_where(found[0])}: must be a finite number, got {found[1]}"
+    validator = jsonschema.Draft202012Validator(schema())
+    errors = list(validator.iter_errors(data))
+    if not errors:
+        return None
+    error = jsonschema.exceptions.best_match(errors)
+    more = f" (and {len(errors) - 1} more problems)" if len(errors) > 1 else ""
+    return f"{_where(error.absolute_path)}: {error.message}{more}"
+
+
+def _bundle_problem(b: dict, i: int) -> str | None:
+    c, q = b["topology"]["control_points"], b["topology"]["children"]
+    frames = [k["frame"] for k in b["keyframes"]]
+    if frames != sorted(frames):
+        return f"bundles.{i}: keyframes must be sorted by frame, got frames {frames}"
+    for j, k in enumerate(b["keyframes"]):
+        where = f"bundles.{i}.keyframes.{j}"
+        total = math.fsum(k["ratios"])
+        if abs(total - 1.0) > RATIO_SUM_TOLERANCE:
+            return f"{where}: ratios must sum to 1 (within {RATIO_SUM_TOLERANCE}), got {total!r}"
+        if len(k["control_points"]) != c:
+            return f"{where}.control_points: {len(k['control_points'])} points, topology.control_points is {c}"
+        if len(k["sub_axes"]) != c:
+            return f"{where}.sub_axes: {len(k['sub_axes'])} vectors, topology.control_points is {c}"
+        if len(k["ratios"]) != q:
+            return f"{where}.ratios: {len(k['ratios'])} ratios, topology.children is {q}"
+        offsets = k["child_offsets"]
+        if len(offsets) != q or any(len(o) != c for o in offsets):
+            return f"{where}.child_offsets: must be {q} lists of {c} offsets (children × control_points)"
+    return None
+
+
+def problem(data: object) -> str | None:
+    """Why decoded JSON is not a valid keyframe file (`"path: reason"`), or None."""
+    found = _schema_problem(data)
+    if found:
+        return found
+    names = [b["name"] for b in data["bundles"]]  # type: ignore[index]
+    for i, b in enumerate(data["bundles"]):  # type: ignore[index]
+        found = _bundle_problem(b, i)
+        if found:
+            return found
+        if names.index(b["name"]) != i:
+            return f"bundles.{i}.name: {b['name']!r} is the name of bundle {names.index(b['name'])} too; names must be unique"
+    return None
 
 
 def parse_keyframes(data: object, source: str = "<keyframes>") -> KeyframeFile:
     """Validate a decoded JSON object and turn it into a `KeyframeFile`."""
-    if isinstance(data, dict) and "format" in data and data["format"] != FORMAT:
+    if isinstance(data, dict) and "format" in data and data["format"] not in READS:
         raise HairfitError(
-            f"{source}: unknown format version {data['format']!r} (this hairfit reads {FORMAT})"
+            f"{source}: unknown format version {data['format']!r} "
+            f"(this hairfit reads {', '.join(READS)})"
         )
-    try:
-        checked = KeyframeFileModel.model_validate(data)
-    except ValidationError as error:
-        raise _parse_error(source, error) from None
-    return _from_model(checked)
+    found = problem(data)
+    if found:
+        raise HairfitError(f"{source}: invalid keyframe file: {found}")
+    return _from_json(data)  # type: ignore[arg-type]
 
 
 def load_keyframes(path: str | os.PathLike) -> KeyframeFile:
@@ -266,45 +263,54 @@ def _refuse_constant(name: str):
     raise ValueError(f"non-finite number {name} is not allowed")
 
 
-def _from_model(m: KeyframeFileModel) -> KeyframeFile:
-    camera = Camera(
-        m.camera.type, tuple(m.camera.image_size), np.asarray(m.camera.matrix, np.float64)
-    )
+def _array(x) -> np.ndarray:
+    return np.asarray(x, np.float64)
+
+
+def _from_json(m: dict) -> KeyframeFile:
+    cam = m["camera"]
+    camera = Camera(cam["type"], tuple(cam["image_size"]), _array(cam["matrix"]))
     bundles = []
-    for b in m.bundles:
+    for b in m["bundles"]:
+        t, taper = b["topology"], b["taper"]
         topology = Topology.for_taper(
-            b.taper.peak,
-            b.taper.exponent,
-            sides=b.topology.sides,
-            rings=b.topology.rings,
-            child_rings=b.topology.child_rings,
-            children=b.topology.children,
-            control_points=b.topology.control_points,
+            taper["peak"],
+            taper["exponent"],
+            sides=t["sides"],
+            rings=t["rings"],
+            child_rings=t["child_rings"],
+            children=t["children"],
+            control_points=t["control_points"],
         )
         keyframes = [
             Keyframe(
-                k.frame,
-                np.asarray(k.control_points, np.float64),
-                np.asarray(k.sub_axes, np.float64),
-                k.u,
-                np.asarray(k.ratios, np.float64),
-                k.beta,
-                np.asarray(k.child_offsets, np.float64),
+                float(k["frame"]),
+                _array(k["control_points"]),
+                _array(k["sub_axes"]),
+                float(k["u"]),
+                _array(k["ratios"]),
+                float(k["beta"]),
+                _array(k["child_offsets"]),
             )
-            for k in b.keyframes
+            for k in b["keyframes"]
         ]
+        section = b["section"]
         bundles.append(
-            BundleTrack(
-                b.name,
+            Bundle(
+                b["name"],
                 topology,
-                b.section.a,
-                b.section.b,
-                b.taper.peak,
-                b.taper.exponent,
+                float(section["a"]),
+                float(section["b"]),
+                float(taper["peak"]),
+                float(taper["exponent"]),
                 keyframes,
+                b.get("kind", "lock"),
             )
         )
-    return KeyframeFile(m.fps, camera, bundles)
+    head = m.get("head")
+    if head is not None:
+        head = Head(tuple(map(float, head["center"])), tuple(map(float, head["radii"])))
+    return KeyframeFile(float(m["fps"]), camera, bundles, head)
 
 
 def _floats(x) -> list:
@@ -313,7 +319,7 @@ def _floats(x) -> list:
 
 def to_json_object(kf: KeyframeFile) -> dict:
     """The JSON object of `kf` (the inverse of `parse_keyframes`)."""
-    return {
+    obj = {
         "format": FORMAT,
         "fps": kf.fps,
         "camera": {
@@ -321,38 +327,44 @@ def to_json_object(kf: KeyframeFile) -> dict:
             "image_size": [int(v) for v in kf.camera.image_size],
             "matrix": _floats(kf.camera.matrix),
         },
-        "bundles": [
-            {
-                "name": b.name,
-                "topology": {
-                    "sides": b.topology.sides,
-                    "rings": b.topology.rings,
-                    "child_rings": b.topology.child_rings,
-                    "control_points": b.topology.control_points,
-                    "children": b.topology.children,
-                },
-                "section": {"a": float(b.a), "b": float(b.b)},
-                "taper": {"peak": float(b.peak), "exponent": float(b.exponent)},
-                "keyframes": [
-                    {
-                        "frame": float(k.frame),
-                        "control_points": _floats(k.control_points),
-                        "sub_axes": _floats(k.sub_axes),
-                        "u": float(k.u),
-                        "ratios": _floats(k.ratios),
-                        "beta": float(k.beta),
-                        "child_offsets": _floats(k.child_offsets),
-                    }
-                    for k in b.keyframes
-                ],
-            }
-            for b in kf.bundles
-        ],
     }
+    if kf.head is not None:
+        obj["head"] = {"center": _floats(kf.head.center), "radii": _floats(kf.head.radii)}
+    obj["bundles"] = [
+        {
+            "name": b.name,
+            "kind": b.kind,
+            "topology": {
+                "sides": b.topology.sides,
+                "rings": b.topology.rings,
+                "child_rings": b.topology.child_rings,
+                "control_points": b.topology.control_points,
+                "children": b.topology.children,
+            },
+            "section": {"a": float(b.a), "b": float(b.b)},
+            "taper": {"peak": float(b.peak), "exponent": float(b.exponent)},
+            "keyframes": [
+                {
+                    "frame": float(k.frame),
+                    "control_points": _floats(k.control_points),
+                    "sub_axes": _floats(k.sub_axes),
+                    "u": float(k.u),
+                    "ratios": _floats(k.ratios),
+                    "beta": float(k.beta),
+                    "child_offsets": _floats(k.child_offsets),
+                }
+                for k in b.keyframes
+            ],
+        }
+        for b in kf.bundles
+    ]
+    return obj
 
 
 def save_keyframes(path: str | os.PathLike, kf: KeyframeFile) -> Path:
     """Write `kf` atomically as a validated keyframe file."""
     obj = to_json_object(kf)
-    KeyframeFileModel.model_validate(obj)  # never write a file we would refuse to read
+    found = problem(obj)
+    if found:  # never write a file we would refuse to read
+        raise ValueError(f"refusing to write an invalid keyframe file: {found}")
     return atomic_write_text(path, json.dumps(obj, indent=1) + "\n")

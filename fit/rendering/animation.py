@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fit.io.keyframes import BundleTrack, KeyframeFile
+from fit.io.keyframes import Bundle, KeyframeFile
 from model import Topology, build_mesh, interpolate_pose, mesh_faces, stack_poses
 
 
@@ -36,12 +36,12 @@ def _track_mesh(topology: Topology):
 
 
 @functools.cache
-def _stacked(bundle: BundleTrack):
+def _stacked(bundle: Bundle):
     times = jnp.asarray([k.frame for k in bundle.keyframes], jnp.float32)
     return times, stack_poses([k.pose() for k in bundle.keyframes]), bundle.shape()
 
 
-def bundle_vertices(bundle: BundleTrack, frame: float) -> jax.Array:
+def bundle_vertices(bundle: Bundle, frame: float) -> jax.Array:
     """The bundle's interpolated vertices at `frame` (JAX array, `(V, 3)`)."""
     times, poses, shape = _stacked(bundle)
     return _track_mesh(bundle.topology)(times, poses, shape, jnp.float32(frame))

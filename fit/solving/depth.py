@@ -1,4 +1,11 @@
-"""Which child is in front: read from the drawing's inner lines (`fit.solving.solve`)."""
+"""Which child is in front, read from the drawing's inner lines (architecture.md, "Data
+flow", fit/solve; model.md §4).
+
+A view along `z` draws a bundle and its mirror image in depth with the same outline, so the
+outline fit cannot tell which child crosses in front; the drawing's inner lines (the nearer
+child's outline, `fit.extraction.target.Target.inner_lines`) can. `orient_in_depth` keeps
+the solved bundle or its mirror, whichever draws them closer (`fit.solving.solve`).
+"""
 
 from __future__ import annotations
 
@@ -31,14 +38,9 @@ INNER_LINE_PX = 2.0
 """The width of a child's outline where the drawing's line is not modelled (`LineArt`)."""
 MIRROR_GAIN = 0.8
 """The mirror image is kept where its inner lines miss the drawing's on at most this share
-of the pixels that the solved bundle's miss. Measured on the recovery bench's 15 split
-bundles (`fit.recovery`): at 512² (`thorough_settings`) the seven fits that ended mirrored
-(`|β| ≥ 20°`) scored 0.33–0.59 and were turned, the rest 0.85–1.83; at 256² (shipped
-settings) 0.60 for the one turned and 0.81–1.36 for the rest (0.83 and 0.89 among those
-as drawn): where a fit's ratios are off (0.08–0.22) its inner lines match the drawing's in
-neither order, and four such stay mirrored (a fifth has `β` 2.8° from 0). Measured with
-the rasteriser's renders of the parts; with OpenCV's (`_covered`) the shares of 512²
-bundles 7, 6, 14 and 2 moved by at most 0.04 (to 0.58, 0.86, 0.35, 1.08)."""
+of the pixels that the solved bundle's miss: clearly better, since a fit whose ratios are
+off matches the drawing's inner lines in neither order (the shares measured on the recovery
+bench are in experiments.md)."""
 
 
 def depth_mirror(params: FitParams) -> FitParams:
@@ -53,9 +55,9 @@ def depth_mirror(params: FitParams) -> FitParams:
 
 
 INNER_LINES_SUPERSAMPLE = 4
-"""How many times finer than the frame `inner_lines_drawn` fills the mesh's parts: their
-coverage then matches the rasteriser's near-hard silhouette to about 1% of the pixels (on
-the boundary: OpenCV fills every pixel an edge touches; 7% at the frame's own size)."""
+"""How many times finer than the frame `inner_lines_drawn` fills the mesh's parts, so that
+their coverage matches the rasteriser's near-hard silhouette on the boundary (OpenCV fills
+every pixel an edge touches)."""
 
 
 def _covered(

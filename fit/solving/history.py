@@ -1,6 +1,7 @@
-"""The loss per iteration of one frame's first stage, by stepping the solver by hand.
+"""The loss per iteration of one frame's first stage, by stepping the solver by hand (for
+the demo's convergence plot; architecture.md, "Data flow", fit/solve).
 
-`fit.solve` calls `optimistix.minimise`, which keeps no history. For the demo's plot and
+`fit.solving.optimise` calls `optimistix.minimise`, which keeps no history. For the demo's plot and
 for looking at convergence, this steps the same BFGS solver on the same loss one
 iteration at a time (Optimistix's `init` / `step` interface) and records the loss after
 each step. It costs one extra compile, so the fitter itself does not do it.

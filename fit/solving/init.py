@@ -1,4 +1,5 @@
-"""Target → first guess of the bundle (`architecture.md`, data flow, `fit/init`).
+"""Target → first guess of the bundle, read off the drawing (architecture.md, "Data flow",
+fit/init; model.md §2-4 for the parameters).
 
 The first guess is read off the extracted target, in the camera's world units:
 
@@ -7,11 +8,15 @@ The first guess is read off the extracted target, in the camera's world units:
 - the guide: the skeleton paths from the root to every tip, resampled by arc length and
   averaged (one centre line through the trunk to the tips' centroid), then the clamped
   B-spline's control points by least squares, the first one held on the root;
-- section and taper: the inscribed radius (the distance transform) along that centre line
-  before the split, fitted as `a (1 − t)^v` (peak `m = 0`: thick root, pointed tips);
-  `b = a / 2` (the depth of a lock cannot be seen in one front view);
-- `u`: the first skeleton branch point past the root, projected onto the guide;
-  `q` from the tips (or given); ratios equal; `β = 0`;
+- section and taper: half the mask's covered width across the guide (`section_profile`:
+  the children share the parent's width, so this holds past the split too), fitted as
+  `a (1 − t)^v` (eq 2.5, peak `m = 0`: thick root, pointed tips); `b = a / 2` (the depth
+  of a lock cannot be seen in one front view);
+- `u`: a little before where the drawn children part (`split_parameter`, `SPLIT_LEAD`),
+  or earlier where their gaps, taken back, open earlier than the line art shows
+  (`split_extrapolated`); else the first skeleton branch point past the root, projected
+  onto the guide; `q` from the tips (or given); ratios from the children's widths past
+  the split (`ratio_guess`), else equal; `β = 0`;
 - child offsets: each child's guide is bent linearly toward its tip (tips ordered along
   the split axis); depth starts flat (`z = 0`).
 """
@@ -30,7 +35,8 @@ from fit.io.keyframes import Camera
 from model import Topology
 
 CAMERA_SCALE = 0.625
-"""World units: pixels per unit = `CAMERA_SCALE × min(W, H)` (as `data/make_thesis_configs.py`)."""
+"""World units: pixels per unit = `CAMERA_SCALE × min(W, H)` (as
+`data/make_thesis_configs.py`)."""
 SIDES, RINGS, CHILD_RINGS, CONTROL_POINTS = 8, 16, 16, 4
 """The topology fits use (the keyframe file's defaults)."""
 U_RANGE = (0.05, 1.0)
@@ -300,7 +306,8 @@ def first_guess(
         camera: an orthographic camera of the target's frame.
         children: `q`, or None for the extraction's estimate (`target.children`, ≥ 1).
         hidden_gap: how much narrower than it is each gap between two children looks in
-            the target, because of the drawing's line art (px; `fit.solve.LineArt`).
+            the target, because of the drawing's line art (px;
+            `fit.solving.settings.LineArt.hidden_gap`).
     """
     q = max(1, int(children if children is not None else target.children))
     scale = float(np.hypot(*camera.matrix[0, :2]))

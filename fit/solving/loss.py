@@ -1,4 +1,5 @@
-"""The fit's residuals and loss: soft silhouette against the mask, plus priors (`architecture.md`).
+"""The fit's residuals and loss: soft silhouette against the target, plus priors
+(architecture.md, "Data flow", fit/loss: `loss = silhouette(...) + priors`).
 
 Solver parameterisation (`FitParams`, one keyframe): guide control points free; `u` through
 a sigmoid onto `U_RANGE`; ratios through a softmax (the simplex); `β` an angle; child edit
@@ -18,7 +19,8 @@ Residuals (`residuals`, one vector, `loss = ½ Σ r²`), all dimensionless:
   smoothness to the previous frame's fit;
 - inner lines (`inner_line_residuals`, where `LossWeights.inner` is set and the data has
   points to weigh): where the bundle would draw a child's outline inside the lock, its
-  distance to the drawing's nearest inner line (`fit.solve.SolveSettings.inner_steps`).
+  distance to the drawing's nearest inner line
+  (`fit.solving.settings.SolveSettings.inner_steps`).
 """
 
 from __future__ import annotations
@@ -91,21 +93,23 @@ class FitData(eqx.Module):
         matrix: `(3, 4)` camera at this resolution.
         root: `(2,)` world `(x, y)` of the target's root.
         tips: `(q, 2)` world `(x, y)` of the target's tips in child order.
-        tip_weight: 1 where the target's tips are used (their count is `q`), else 0.
+        tip_weight: 1 where the target has `q` tips, 0.3 where it has another count (the
+            `q` targets spread between its outermost tips), 0 where it has none to use.
         previous: the previous frame's `FitParams` (temporal term).
         temporal_weight: 1 on a warm-started sequence frame, else 0.
         shape0: `(2,)` `(log a, log v)` held when `shape_free` is 0.
         shape_free: 1 to fit section and taper, 0 to hold them.
         b_over_a: section aspect `b / a`.
         grow: pixels at this resolution by which the rendered mesh is grown (static): the
-            drawing's line art, `fit.solve.LineArt`; 0 renders the bare silhouette.
+            drawing's line art, `fit.solving.settings.LineArt`; 0 renders the bare
+            silhouette.
         inner_distance: `(H, W)` pixels from each pixel to the middle of the drawing's
-            nearest inner line (`fit.extract.Target.inner_lines`).
+            nearest inner line (`fit.extraction.target.Target.inner_lines`).
         inner_weight: `(q, R, 2)` weight of each child outline point (`outline_points`) in
             `inner_line_residuals`: 0 where the point's line would not be drawn inside the
             lock (hidden, near the outline) or the term is not used; `(0,)` leaves the term
-            out of the residuals whatever `LossWeights.inner` says (`fit.solve.make_data`
-            without a topology).
+            out of the residuals whatever `LossWeights.inner` says
+            (`fit.solving.stage_data.make_data` without a topology).
         inner_offset: pixels from a part's edge to the middle of its drawn line.
     """
 
@@ -180,6 +184,7 @@ def child_tip_indices(topology: Topology) -> np.ndarray:
 
 
 def project_xy(matrix, vertices):
+    """Pixel `(x, y)` of world `vertices` `(n, 3)` under an orthographic `(3, 4)` matrix."""
     return vertices @ matrix[:2, :3].T + matrix[:2, 3]
 
 
@@ -251,10 +256,10 @@ def vertices(topology: Topology, params: FitParams, data: FitData) -> Float[Arra
 
     The derivative is the mesh's Jacobian by central differences (a `custom_vjp`: one
     batched forward pass over `2n + 1` parameter sets, `n` ≈ 45) contracted with the
-    rasteriser's exact cotangent. Why not autodiff: XLA took ~26 s to compile the solve
-    with the mesh's reverse-mode derivative and ~10 s with forward mode, against ~6 s with
-    this, at the same run time; the loss gradient differs from reverse mode by ~2e-5
-    relative (`tests/fit/test_loss.py`). `data` gets a zero cotangent (it is not solved for).
+    rasteriser's exact cotangent. Why not autodiff: XLA compiles the solve several times
+    faster this way at the same run time, and the gradient agrees with reverse mode to
+    float32 accuracy (`tests/fit/test_loss.py`). `data` gets a zero cotangent (it is not
+    solved for).
     """
     flat, unravel = ravel_pytree(params)
     return _differenced_mesh(topology, unravel)(flat, data)
@@ -300,8 +305,8 @@ def _pose_vector(params: FitParams) -> Float[Array, " n"]:
     return jnp.concatenate(
         [
             params.control_points.ravel(),
-            # A light pull on u: a silhouette barely shows u, so a strong one (×4) held
-            # it at the previous frame's as the lock closed (swing_a rank correlation 0.63).
+            # A light pull on u: a silhouette barely shows u, so a strong one holds it at
+            # the previous frame's as the lock closes.
             (lo + (hi - lo) * jax.nn.sigmoid(params.u_logit))[None] * 0.5,
             jax.nn.softmax(params.ratio_logits) * 2.0,
             params.offsets.ravel(),

@@ -1,4 +1,28 @@
-"""One stage solved with Optimistix (BFGS or Levenberg–Marquardt), multi-start, capped steps."""
+"""One stage solved with Optimistix, from one start or several (architecture.md, "Data flow",
+fit/solve).
+
+Every stage is one jitted solve per (topology, resolution, capacity, solver, batch), reused
+across frames and stages (`σ`, the steps and the target are dynamic; `_StepCap` makes the
+step limit a traced value): stages of one size share their capacity so that they share one
+compile. Two solvers (`SolveSettings.solver`):
+
+- `"bfgs"`: `optimistix.BFGS` on the scalar loss `½ Σ r²` (reverse-mode gradient: the
+  rasteriser's exact VJP times the mesh's Jacobian, `fit.solving.loss.vertices`);
+- `"lm"`: `optimistix.LevenbergMarquardt` on the residual vector. The rasteriser has only a
+  reverse-mode derivative (`custom_vjp`) and a reverse-mode Jacobian would take one pass
+  per pixel, so the residual function carries a `custom_jvp` whose tangent is a central
+  finite-difference Jacobian (one batched forward render per parameter) times the
+  tangent (`_fd_residuals`): linear in the tangent, which is all Gauss–Newton-type solvers
+  need.
+
+Both are wrapped in Optimistix's best-so-far solvers, so a solve that diverges returns its
+best iterate; a non-finite result falls back to the stage's start (`solve_stage`).
+
+The soft rasteriser needs a fixed capacity of (tile, triangle) pairs inside `jit`: it is
+sized generously from the starts (`CAPACITY_MARGIN` × the pairs they need, rounded up to a
+power of two), and after each stage the pairs the result needs are checked; a stage that
+overflowed is solved again with more.
+"""
 
 from __future__ import annotations
 
@@ -32,11 +56,14 @@ from model import (
 )
 
 CAPACITY_MARGIN = 1.6
+"""Capacity compiled for, as a multiple of the pairs the starts need: room for the mesh to
+grow during the stage without overflowing (and being solved again)."""
 
 
 
 
 def _round_up(n: int) -> int:
+    """The next power of two at or above `n`, at least 1024 (fewer distinct compiles)."""
     return 1 << max(10, int(math.ceil(math.log2(max(n, 1)))))
 
 

@@ -1,4 +1,5 @@
-"""A sequence of drawn frames → one keyframe per frame (`architecture.md`, `fit/sequence`).
+"""A sequence of drawn frames → one keyframe per frame (architecture.md, "Data flow",
+fit/sequence: warm start + smoothness; "Failure policy": nothing is lost).
 
 Frames are fitted in order: the first from its first guess (section and taper fitted
 there, then held for the sequence), every later one warm-started from the previous fit
@@ -24,7 +25,7 @@ import numpy as np
 from fit.errors import HairfitError
 from fit.extraction.target import Target
 from fit.io.keyframes import (
-    BundleTrack,
+    Bundle,
     Camera,
     Keyframe,
     KeyframeFile,
@@ -54,7 +55,8 @@ class FrameReport:
     message: str
     mirrored: bool = False
     """The solve was turned to its mirror image in depth by the drawing's inner lines
-    (`fit.solve.orient_in_depth`): the outline alone cannot tell which child is in front."""
+    (`fit.solving.depth.orient_in_depth`): the outline alone cannot tell which child is in
+    front."""
 
     def as_dict(self) -> dict:
         return {
@@ -80,7 +82,7 @@ def estimate_children(targets: Sequence[Target]) -> int:
     return max(q for q, n in counts.items() if n == best)
 
 
-def _params_of_keyframe(kf: Keyframe, track: BundleTrack) -> FitParams:
+def _params_of_keyframe(kf: Keyframe, track: Bundle) -> FitParams:
     from fit.solving.init import FirstGuess
 
     guess = FirstGuess(
@@ -147,7 +149,7 @@ def fit_sequence(
             f"{names[0]}: the frames have different sizes ({', '.join(f'{w}x{h}' for h, w in sorted(sizes))})"
         )
     done: list[Keyframe] = []
-    track: BundleTrack | None = None
+    track: Bundle | None = None
     if resume and Path(out).exists():
         existing = load_keyframes(out)
         if existing.bundles:
@@ -240,7 +242,7 @@ def fit_sequence(
             result.keyframe.child_offsets,
         )
         done.append(keyframe)
-        bundle = BundleTrack("lock", topology, shape[0], shape[1], shape[2], shape[3], list(done))
+        bundle = Bundle("lock", topology, shape[0], shape[1], shape[2], shape[3], list(done))
         kf_file = KeyframeFile(fps, camera, [bundle])
         save_keyframes(out, kf_file)
         previous = result.params

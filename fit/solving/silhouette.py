@@ -1,4 +1,10 @@
-"""Hard and line-closed silhouettes of a fit: what the reported IoU sees."""
+"""Hard and line-closed silhouettes of a fit: what the reported IoU sees (architecture.md,
+"Data flow", fit/solve; "The command line", `hairfit fit --json` `iou`).
+
+The reported IoU is measured on a near-hard render (`IOU_SIGMA`, nearest-layer union), the
+same pixels as OpenGL's silhouette; with line art modelled, on the silhouette closed by half
+a line (`closed_silhouette`), as the drawing's outline would show it.
+"""
 
 from __future__ import annotations
 
@@ -29,8 +35,8 @@ IOU_SIGMA = 0.02
 """`σ` (px²) of the near-hard silhouette that the reported IoU is measured on (threshold ½).
 Rendered with `union="nearest"`, whose ½-level is the mesh's outline at any `σ`: the same
 pixels as OpenGL's silhouette of the keyframe (`hairfit score`, the preview). SoftRas'
-product put it ~0.18 px outside (IoU 0.947–0.98 against OpenGL's silhouette of the same
-mesh on bundles with children a few pixels wide; `model.SilhouetteSettings.union`)."""
+product puts it ~0.18 px outside, which costs thin children IoU
+(`model.SilhouetteSettings.union`)."""
 
 
 
@@ -42,6 +48,7 @@ mesh back (the line art's closing), at most: the finer grid stays within
 pixel's share of an odd grid is never exactly ½; on an even one an edge through the
 pixel's centre ties."""
 CLOSING_MAX_SAMPLES = 1 << 22
+"""The most samples `closed_silhouette`'s finer grid may hold (`closing_supersample`)."""
 
 
 
@@ -56,10 +63,8 @@ def hard_silhouette(
 
     Grown by `data.grow` and shrunk back by `shut` pixels: with `LineArt.shut`, the mesh
     as the drawing's line art would show it (gaps narrower than the line shut;
-    `closed_silhouette`). Shrinking the frame's own pixels by a pixel leaves a diagonal
-    edge's staircase up to half a pixel out (a tilted lock drawn from a known keyframe and
-    fitted: IoU 0.963 with that and the target grown by whole pixels, 0.990 with a finer
-    grid and the target grown by coverage).
+    `closed_silhouette`). The closing is done on a finer grid: shrinking the frame's own
+    pixels leaves a diagonal edge's staircase up to half a pixel out.
     """
     render = _sampler(topology, params, data)
     if shut <= 0:
@@ -72,7 +77,8 @@ def closed_coverage(
 ) -> np.ndarray:
     """`(H, W)` float: each pixel's share of `samples`² points inside `hard_silhouette`'s
     shape (grown by `data.grow`, shrunk back by `shut` pixels), its edge to a fraction of
-    a pixel where `hard_silhouette` rounds it to whole pixels (`fit.recovery.boundary_offset`)."""
+    a pixel where `hard_silhouette` rounds it to whole pixels
+    (`fit.bench.recovery.boundary_offset`)."""
     render = _sampler(topology, params, data)
     k = samples
     closed = render(k, data.grow)
@@ -105,10 +111,8 @@ def closed_silhouette(
 
     `render(k, g)`: the shape grown by `g` frame pixels, sampled at the pixel centres of a
     grid `k` × finer. The closing holds the shape grown by `grow − shut`, which is
-    rendered exactly; the shrunk finer grid adds to it only where the growth shut a gap.
-    The finer grid alone (4× then) left the closing ~0.1 px thin, IoU median 0.975
-    against OpenGL's silhouette closed at 8× (`fit.recovery`'s 20 keyframes); with the
-    exact part, 0.995.
+    rendered exactly; the shrunk finer grid adds to it only where the growth shut a gap
+    (the finer grid alone leaves the closing thin).
     """
     k = closing_supersample(shape)
     inside = ndi.distance_transform_edt(np.pad(render(k, grow), 1))[1:-1, 1:-1]

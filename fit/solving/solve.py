@@ -1,4 +1,20 @@
-"""One frame with Optimistix: the first guess → a keyframe matching the drawn lock."""
+"""One frame fitted: a first guess → a keyframe matching the drawn lock (architecture.md,
+"Data flow", fit/solve).
+
+- *Coarse to fine*: `SolveSettings.stages`, a small soft silhouette first, then sharper and
+  larger (`fit.solving.settings.DEFAULT_STAGES`); each stage is one solve
+  (`fit.solving.optimise.solve_stage`) from the last stage's result.
+- *Multi-start*: every stage but the last (or `SolveSettings.starts_through` of them)
+  solves a few `(β, u)` starts (`starts_of`), one after another on the CPU or at once with
+  `vmap` (`SolveSettings.batch`); a warm start and its alternatives (a sequence frame's own
+  first guess beside it) are told apart after the first stage. The start of least loss goes
+  on.
+- *Fallback*: a stage that diverges keeps its best iterate, a non-finite one its start, and
+  the result says so (`FitResult.fallback`): a fit never writes NaN ("Failure policy").
+- After the stages the result is turned in depth as the drawing's inner lines say
+  (`fit.solving.depth.orient_in_depth`), optionally polished with the inner lines in the
+  loss (`SolveSettings.inner_steps`), and scored by the IoU of its hard silhouette.
+"""
 
 from __future__ import annotations
 
@@ -62,8 +78,13 @@ def fit_frame(
 ) -> FitResult:
     """Fit one frame from `start` (a first guess's `encode`, or the previous frame's fit).
 
-    `alternatives`: other starts solved beside `start` through the first stage (batched,
-    the one of least loss kept), e.g. this frame's own first guess beside a warm start.
+    Args:
+        previous: the previous frame's fit, for the smoothness prior of a sequence.
+        shape_free: whether the section and taper are fitted (else held at `start`'s).
+        b_over_a: the section's `b / a`, held.
+        multistart: solve `settings.starts` around `start` (only for a split bundle).
+        alternatives: other starts solved beside `start` through the first stage (the one
+            of least loss kept), e.g. this frame's own first guess beside a warm start.
     """
     t0 = time.perf_counter()
     shape0 = (float(start.log_a), float(start.log_exponent))
@@ -75,13 +96,11 @@ def fit_frame(
     fallback, notes = False, []
     # A frame well above the stages' size is fitted in a window around the lock (a lock
     # that fills a fifth of a 1080p frame would be ~50 px at 256² of the frame); up to
-    # that, the whole frame, at its own resolution (measured: on the 256² synthetic frames
-    # the window, at ~270 px → 256, cost 0.006-0.016 IoU).
+    # that, the whole frame, at its own resolution (a window there costs IoU).
     crop = max(target.image_size) > WINDOW_ABOVE * max(s.size for s in settings.stages)
     # The (β, u) starts go on through every stage but the last (told apart only at 256²),
     # or through as many as `starts_through` says; a warm start and its alternatives are
-    # told apart after the first stage (a sequence frame's: the 24-frame sequence took
-    # 72 s choosing later, 47 s choosing there).
+    # told apart after the first stage (choosing later costs a sequence time).
     through = settings.starts_through or max(1, len(settings.stages) - 1)
     batched_stages = min(through, len(settings.stages)) if many else 1
     for k, stage in enumerate(settings.stages):
@@ -170,7 +189,7 @@ def fit_frame(
 def fit_guess(
     target: Target, camera: Camera, guess: FirstGuess, settings: SolveSettings = SolveSettings()
 ) -> FitResult:
-    """Fit one frame from a first guess (`fit.init.first_guess`)."""
+    """Fit one frame from a first guess (`fit.solving.init.first_guess`)."""
     return fit_frame(
         target, camera, guess.topology, encode(guess), settings, b_over_a=guess.b / guess.a
     )

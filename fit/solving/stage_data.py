@@ -1,4 +1,11 @@
-"""A target cropped and resized for one stage: the solve's `FitData`."""
+"""A target cropped and resized for one stage: the solve's `FitData` (architecture.md, "Data
+flow", fit/solve).
+
+`make_data` brings the target to a stage's resolution (the whole frame, or a square window
+around the lock for large frames), grows it by the line art and the stage's soft edge
+(`fit.solving.settings.LineArt`, `stage_edge_px`), and fills the prior terms' fields
+(root, tips, previous frame, inner lines). Distances are in stage pixels.
+"""
 
 from __future__ import annotations
 
@@ -115,6 +122,8 @@ def make_data(
     whole frame with its longer side `size` (the reported IoU, at the frame's size).
     `line`: the target grown by `line.shut` and the mesh to be grown by `line.grow`.
     `edge`: stage pixels by which the target is grown more (`SolveSettings.soft_edge`).
+    `previous`: the previous frame's fit (the smoothness prior; else none); `shape0`:
+    `(log a, log v)` held where `shape_free` is False (default: `params`' own).
     `topology`: the mesh's, to size the inner-line fields (without one the inner-line term
     is left out); `inner`: fill them from the drawing's inner lines and where `params`
     would draw its children's outlines inside the lock (`inner_line_weight`), where
@@ -208,9 +217,8 @@ def make_data(
 
 INNER_LINE_OUT_PX = 0.4
 """How much farther out than half the line's width the middle of a drawn inner line lies
-from the edge of the part it outlines (`FitData.inner_offset`): on `fit.recovery`'s
-bundle 3 at 512², from its true keyframe, the skeleton of the extraction's inner lines lay
-median 1.4 px out of the children's edges, for a 2 px line."""
+from the edge of the part it outlines (`FitData.inner_offset`), in frame pixels: measured
+on the extraction's inner lines of a drawing with known keyframes (experiments.md)."""
 
 
 def _distance_to_lines(lines: np.ndarray) -> np.ndarray:
@@ -223,7 +231,7 @@ def inner_line_weight(
     topology: Topology, params: FitParams, data: FitData, depth_px, margin: float, area: float
 ) -> np.ndarray:
     """`(q, R, 2)`: each child outline point's weight in the inner-line term
-    (`fit.loss.inner_line_residuals`), for `params` at `data`'s resolution.
+    (`fit.solving.loss.inner_line_residuals`), for `params` at `data`'s resolution.
 
     A point counts where its line's middle (`data.inner_offset` out) lies more than
     `margin` px inside the lock (`depth_px`: the target's signed distance at this

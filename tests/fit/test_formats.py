@@ -65,19 +65,19 @@ T = ["bundles", 0, "topology"]
 @pytest.mark.parametrize(
     "path,value,where,reason",
     [
-        (K + ["u"], 1.5, "bundles.0.keyframes.0.u", "less than or equal to 1"),
-        (K + ["u"], -0.1, "bundles.0.keyframes.0.u", "greater than or equal to 0"),
-        (K + ["ratios"], [0.6, 0.6, -0.2], "bundles.0.keyframes.0.ratios.2", "greater than 0"),
+        (K + ["u"], 1.5, "bundles.0.keyframes.0.u", "greater than the maximum of 1"),
+        (K + ["u"], -0.1, "bundles.0.keyframes.0.u", "less than the minimum of 0"),
+        (K + ["ratios"], [0.6, 0.6, -0.2], "bundles.0.keyframes.0.ratios.2", "minimum of 0"),
         (K + ["ratios"], [0.5, 0.3, 0.3], "bundles.0.keyframes.0", "ratios must sum to 1"),
-        (T + ["sides"], 7, "bundles.0.topology", "sides must be even"),
-        (T + ["sides"], 2, "bundles.0.topology.sides", "greater than or equal to 4"),
+        (T + ["sides"], 7, "bundles.0.topology.sides", "not a multiple of 2"),
+        (T + ["sides"], 2, "bundles.0.topology.sides", "less than the minimum of 4"),
         (
             T + ["control_points"],
             3,
             "bundles.0.topology.control_points",
-            "greater than or equal to 4",
+            "less than the minimum of 4",
         ),
-        (T + ["children"], 0, "bundles.0.topology.children", "greater than or equal to 1"),
+        (T + ["children"], 0, "bundles.0.topology.children", "less than the minimum of 1"),
         (T + ["children"], 2, "bundles.0", "ratios: 3 ratios, topology.children is 2"),
         (K + ["control_points"], [[0, 0, 0]] * 5, "bundles.0", "control_points: 5 points"),
         (
@@ -87,8 +87,8 @@ T = ["bundles", 0, "topology"]
             "child_offsets: must be 3 lists",
         ),
         (K + ["beta"], float("inf"), "bundles.0.keyframes.0.beta", "finite number"),
-        (["fps"], 0, "fps", "greater than 0"),
-        (["camera", "type"], "fisheye", "camera.type", "'orthographic' or 'perspective'"),
+        (["fps"], 0, "fps", "less than or equal to the minimum of 0"),
+        (["camera", "type"], "fisheye", "camera.type", "is not one of ['orthographic', 'perspective']"),
     ],
 )
 def test_invalid_files_refused_with_path_and_reason(path, value, where, reason):
@@ -102,8 +102,8 @@ def test_invalid_files_refused_with_path_and_reason(path, value, where, reason):
 
 def test_unknown_version_refused():
     data = valid()
-    data["format"] = "hairfit.keyframes/2"
-    with pytest.raises(HairfitError, match="unknown format version 'hairfit.keyframes/2'"):
+    data["format"] = "hairfit.keyframes/3"
+    with pytest.raises(HairfitError, match="unknown format version 'hairfit.keyframes/3'"):
         parse_keyframes(data, "k.json")
 
 
@@ -134,3 +134,42 @@ def test_camera_projection_follows_the_matrix():
     kf = load_keyframes(THESIS / "fig3_1a_base.json")
     px = kf.camera.project(np.array([[0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.5, 0.0, 3.0]]))
     np.testing.assert_allclose(px, [[128, 48], [128, 208], [208, 48]])
+
+
+def test_version_1_files_load_as_locks_and_save_as_version_2(tmp_path):
+    data = valid()
+    assert data["format"] == "hairfit.keyframes/1" and "kind" not in data["bundles"][0]
+    kf = parse_keyframes(data)
+    assert kf.bundles[0].kind == "lock" and kf.head is None
+    saved = json.loads(save_keyframes(tmp_path / "v2.json", kf).read_text())
+    assert saved["format"] == "hairfit.keyframes/2" and saved["bundles"][0]["kind"] == "lock"
+    assert "head" not in saved
+
+
+def test_head_and_kinds_round_trip(tmp_path):
+    data = valid()
+    data["format"] = "hairfit.keyframes/2"
+    data["bundles"][0]["kind"] = "lock"
+    data["head"] = {"center": [0.0, 0.5, -0.25], "radii": [0.6, 0.7, 0.65]}
+    cap = copy.deepcopy(data["bundles"][0])
+    cap.update(name="cap", kind="cap")
+    data["bundles"].append(cap)
+    kf = parse_keyframes(data)
+    assert [b.kind for b in kf.bundles] == ["lock", "cap"]
+    assert kf.head.radii == (0.6, 0.7, 0.65)
+    assert to_json_object(load_keyframes(save_keyframes(tmp_path / "h.json", kf))) == data
+
+
+@pytest.mark.parametrize(
+    "change,reason",
+    [
+        (lambda d: d["bundles"][0].update(kind="fringe"), "bundles.0.kind: 'fringe' is not one of"),
+        (lambda d: d.update(head={"center": [0, 0, 0], "radii": [1, 0, 1]}), "head.radii.1"),
+        (lambda d: d["bundles"].append(copy.deepcopy(d["bundles"][0])), "names must be unique"),
+    ],
+)
+def test_bad_kinds_heads_and_names_refused(change, reason):
+    data = valid()
+    change(data)
+    with pytest.raises(HairfitError, match=reason.replace("(", r"\(")):
+        parse_keyframes(data, "k.json")

@@ -12,7 +12,7 @@ import pytest
 from fit import HairfitError
 from fit.cli import main, spread_variadic_options
 from fit.io.keyframes import (
-    BundleTrack,
+    Bundle,
     Camera,
     Keyframe,
     KeyframeFile,
@@ -236,7 +236,7 @@ def _two_keyframes(tmp_path, size=(64, 64)):
         Keyframe(0.0, guide, sub, 1.0, np.array([0.4, 0.3, 0.3]), 0.0, np.zeros((3, 4, 3))),
         Keyframe(5.0, guide, sub, 0.5, np.array([0.6, 0.2, 0.2]), 0.5, np.zeros((3, 4, 3))),
     ]
-    bundle = BundleTrack(
+    bundle = Bundle(
         "lock", Topology.for_taper(0.0, 0.6, children=3), 0.12, 0.06, 0.0, 0.6, keys
     )
     camera = Camera.orthographic(0.625 * size[0], (0.5 * size[0], 0.1875 * size[1]), size)

@@ -416,7 +416,7 @@ def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(mon
     """`hairfit bench recovery`: each draw fits every bundle at the bench's size with
     `thorough_settings`, the starts' β moved by the draw's shift, and reports each bar's
     count per draw (the fits are stood in for: one with a `u` off where a draw moved β)."""
-    import fit.bench.recovery_bench as bench
+    import fit.bench.accuracy as bench
     from fit.solving.settings import thorough_settings
 
     shipped = thorough_settings((512, 512))
