@@ -5,7 +5,8 @@ results out; files written only where an `out` is given):
 
 - `load_frame(image)` → `Frame`: a drawn frame, alpha composited onto white.
 - `extract_lock(image, seed=…)` → `Target`: one lock's mask, contour, tips, root, children.
-- `fit_frames(frames, seed=…)` → `FitFrames`: one lock fitted through frames, as keyframes.
+- `fit_frames(frames, seed=…)` → `FitFrames`: one lock fitted through frames, as keyframes
+  (`SolveSettings` and `Stage` to set the solve up in full).
 - `score(keyframes, frames, masks=…)`: IoU, boundary F, chamfer, Hausdorff per frame.
 - `render(keyframes)` → RGBA frames; `preview(keyframes, out=…)` writes GIF/MP4/PNGs.
 - `export(keyframes, out, format="glb"|"obj")`: glTF 2.0 with morph targets, or OBJ.
@@ -34,6 +35,8 @@ _PUBLIC = {
     "fit_frames": "fit.api",
     "FitFrames": "fit.api",
     "FrameReport": "fit.solving.sequence",
+    "SolveSettings": "fit.solving.settings",
+    "Stage": "fit.solving.settings",
     "score": "fit.api",
     "render": "fit.api",
     "preview": "fit.api",
@@ -58,6 +61,8 @@ __all__ = [
     "fit_frames",
     "FitFrames",
     "FrameReport",
+    "SolveSettings",
+    "Stage",
     "score",
     "render",
     "preview",
@@ -88,6 +93,7 @@ if TYPE_CHECKING:
     )
     from fit.io.masks import read_mask, save_mask
     from fit.solving.sequence import FrameReport
+    from fit.solving.settings import SolveSettings, Stage
 
 
 def __getattr__(name: str):

@@ -11,6 +11,7 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from fit.extraction.target import Target
 from fit.io.keyframes import KeyframeFile, load_keyframes
 from fit.io.masks import read_mask
 from fit.solving.sequence import FrameReport
+from fit.solving.settings import SolveSettings
 
 Image = str | os.PathLike | np.ndarray | Frame
 """A drawn frame: a path, an ``(H, W[, 3|4])`` uint8 array, or a loaded `Frame`."""
@@ -82,7 +84,7 @@ def _children(children: int | str | None) -> int | str | None:
 def fit_frames(
     frames: Sequence[Image],
     *,
-    seed: tuple[float, float] | None = None,
+    seed: tuple[float, float] | Sequence[tuple[float, float]] | None = None,
     masks: Sequence[str | os.PathLike | np.ndarray] | None = None,
     root: tuple[float, float] | None = None,
     children: int | str | None = None,
@@ -91,6 +93,7 @@ def fit_frames(
     line_width: float = 0.0,
     line_outside: bool = False,
     thorough: bool = False,
+    settings: SolveSettings | None = None,
     out: str | os.PathLike | None = None,
     resume: bool = False,
     on_frame: Callable[[FrameReport], None] | None = None,
@@ -100,7 +103,8 @@ def fit_frames(
 
     Args:
         frames: the drawn frames, in order.
-        seed: `(x, y)`, a pixel inside the lock in every frame; or give `masks`.
+        seed: `(x, y)`, a pixel inside the lock in every frame, or one per frame; or
+            give `masks`.
         masks: the lock's masks, one per frame (paths or ``(H, W)`` bool arrays).
         root: `(x, y)` where the lock meets the head (default: found by the extraction).
         children: `q`, `"auto"` (the estimate and its neighbours, best by a penalised
@@ -110,6 +114,8 @@ def fit_frames(
         line_width: the drawing's line width in pixels (0: not modelled).
         line_outside: the line lies outside the shape (toon renders).
         thorough: `fit.solving.settings.thorough_settings` for the frames' size.
+        settings: the solve's settings in full, instead of `solver`, `line_width`,
+            `line_outside` and `thorough` (research: other stages, weights, starts).
         out: a keyframe file written after every frame (atomically); None writes nothing.
         resume: continue after the keyframes already in `out`.
         on_frame: called with each frame's report as soon as it is fitted.
@@ -136,18 +142,28 @@ def fit_frames(
         raise HairfitError("--line-outside needs --line-width")
     if resume and out is None:
         raise HairfitError("--resume needs --out, the keyframe file to continue")
+    seeds: list[tuple[float, float]] | None = None
+    if seed is not None:
+        pairs = [seed] * len(frames) if np.ndim(seed) == 1 else list(seed)
+        seeds = [(float(x), float(y)) for x, y in pairs]  # type: ignore[misc]
+        if len(seeds) != len(frames):
+            raise HairfitError(f"seed: {len(seeds)} seed(s) for {len(frames)} frame(s)")
     q = _children(children)
     targets = [
         extract_lock(
             image,
-            **({"mask": read_mask(masks[k])} if masks is not None else {"seed": seed}),
+            **({"mask": masks[k]} if masks is not None else {"seed": seeds[k]}),  # type: ignore[index]
             root=root,
         )
         for k, image in enumerate(frames)
     ]
     init_kf = _keyframes(init) if init is not None else None
-    line = solve.LineArt(line_width, outside=line_outside)
-    settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
+    if settings is not None:
+        if thorough or solver != "bfgs" or line_width or line_outside:
+            raise ValueError("give settings= alone, or solver/line_width/thorough without it")
+    else:
+        line = solve.LineArt(line_width, outside=line_outside)
+        settings = solve.SolveSettings(stages=solve.DEFAULT_STAGES, solver=solver, line=line)
     if thorough:
         shipped = settings
         settings = solve.thorough_settings(targets[0].image_size, solver=solver, line=line)
@@ -170,7 +186,7 @@ def fit_frames(
         targets,
         [_name(image, k) for k, image in enumerate(frames)],
         out,
-        children=q,
+        children=cast(int | None, q),  # "auto" is resolved above
         init=init_kf,
         resume=resume,
         settings=settings,
@@ -192,7 +208,9 @@ def score(
 
     if masks and seed is not None:
         raise HairfitError("give either --masks or --seed, not both")
-    return score_keyframe_file(keyframes, list(frames), list(masks) if masks else None, seed)
+    return score_keyframe_file(
+        keyframes, [str(f) for f in frames], [str(m) for m in masks] if masks else None, seed
+    )
 
 
 def render(
@@ -267,9 +285,9 @@ def export(
         raise HairfitError(f"--fps must be positive, got {fps}")
     kf = _keyframes(keyframes)
     if format == "obj":
-        return list(export_obj(kf, out))
+        return list(export_obj(kf, Path(out)))
     if format == "glb":
-        return [Path(export_glb(kf, out, fps))]
+        return [Path(export_glb(kf, Path(out), fps))]
     raise HairfitError(f"--format must be glb or obj, got {format!r}")
 
 

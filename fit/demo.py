@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fit.errors import HairfitError
+from fit.extras import require
 from fit.io.atomic import atomic_write_bytes, atomic_write_text
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -287,8 +288,12 @@ def fit_real_step(report: Report) -> None:
 
 
 def loss_plot_step(report: Report) -> None:
-    """Step 3d: the loss per iteration of one frame's first stage."""
-    import matplotlib
+    """Step 3d: the loss per iteration of one frame's first stage (needs `[plots]`)."""
+    try:
+        matplotlib = require("matplotlib", "plots", "the loss plot")
+    except HairfitError as missing:
+        report.add("Loss per iteration", f"<p>Skipped: {html.escape(str(missing))}</p>")
+        return
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

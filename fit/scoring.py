@@ -1,4 +1,6 @@
-"""How close a 3D bundle comes to a drawing: silhouette-against-mask scores (`architecture.md`).
+"""How close a 3D bundle comes to a drawing (architecture.md, fit/score; `hairfit score`).
+
+Silhouette-against-mask scores.
 
 All functions take two boolean masks of the same `(H, W)` size — the fit's hard silhouette
 (`pred`) and the drawn reference's mask (`ref`) — and return plain floats in pixels or as
@@ -236,8 +238,9 @@ def score_keyframe_file(
             bundles) pair with `frames` in order.
         frames: the drawn frames, one per keyframe.
         masks: the reference masks, one per frame; or None to extract them with `seed`.
-        seed: `(x, y)` pixel inside the lock in every frame (`fit.extract.extract_lock`).
-        renderer: a `fit._toon.ToonRenderer` to reuse (default: a new one).
+        seed: `(x, y)` pixel inside the lock in every frame
+            (`fit.extraction.lock.extract_lock`).
+        renderer: a `fit.rendering.toon.ToonRenderer` to reuse (default: a new one).
 
     Returns:
         `{"frames": [{"frame", "keyframe", <FrameScore fields>}, ...], "mean": {...}}`.

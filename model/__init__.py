@@ -1,4 +1,4 @@
-"""The branching hair-bundle model of Ishizuka (2010), in pure JAX (`model.md`).
+"""The branching hair-bundle model of Ishizuka (2010), in pure JAX (model.md; architecture.md).
 
 Parameters → mesh → (with `model._camera` and `model._raster`) a soft silhouette image.
 No files, OpenCV, GL or NumPy side effects here; `fit` converts at the boundary.

@@ -27,7 +27,8 @@ def clamped_knots(control_points: int) -> tuple[float, ...]:
 
 
 def _basis_of_degree(t, knots: tuple[float, ...], degree: int, xp=jnp):
-    """Cox–de Boor recursion: every basis function of `degree` at `t`, shape (n, len(knots)-degree-1).
+    """Cox–de Boor recursion: every basis function of `degree` at `t`, shape
+    (n, len(knots) - degree - 1).
 
     `xp` is `jax.numpy` (traced `t`) or `numpy` (static `t`, float64, for constant matrices).
     """

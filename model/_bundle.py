@@ -8,7 +8,7 @@
   `u`, child ratios `f_j`, split angle `β`, child edit offsets `D_{j,g}`.
 
 Only trace-time checks happen here (`ValueError` on shapes and integers); values are
-checked by `fit.formats` at the file boundary.
+checked by `fit.io.keyframes` at the file boundary.
 """
 
 from __future__ import annotations

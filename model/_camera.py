@@ -1,4 +1,4 @@
-"""Cameras: world points to continuous pixel coordinates (`architecture.md`, keyframe file).
+"""Cameras: world points to continuous pixel coordinates (architecture.md, "The keyframe file").
 
 The camera is the keyframe file's 3×4 `matrix` acting on homogeneous world points
 `X = (x, y, z, 1)`:
@@ -173,7 +173,8 @@ class PerspectiveCamera(AbstractCamera):
         centre = (lo + hi) / 2
         radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-12)
         f = (height / 2) / math.tan(math.radians(float(fov_degrees)) / 2)
-        # The sphere's image has radius ≈ f·r/√(D² − r²); make it fit the smaller half-side.
+        # The sphere's image has radius ≈ f·r/√(D² − r²): make it fit the smaller
+        # half-side.
         half = (1 - 2 * margin) * min(width, height) / 2
         distance = radius * math.sqrt(1 + (f / half) ** 2)
         cx, cy = width / 2, height / 2

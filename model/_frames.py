@@ -22,9 +22,9 @@ _PARALLEL = 1e-4
 """A blended sub-axis whose part orthogonal to the tangent is shorter than `√_PARALLEL` of
 its length (within ~0.6° of the tangent) counts as parallel to it. One float32 Gram–Schmidt
 step leaves the orthogonal part off by ~ε·|sub-axis| (ε = 6e-8), so the normalised `e_z`
-is off orthogonal by ~ε/√_PARALLEL: 6e-6 here. At 1e-5 (0.2°) CI's hypothesis run found
-e_y·e_z = −2.04e-5; a sub-axis exactly along the tangent once gave `e_z = e_y`. A second
-step would fix it too, but it changes every frame by round-off (and every fit's path with
+is off orthogonal by ~ε/√_PARALLEL: 6e-6 here (a smaller threshold let hypothesis find
+frames visibly off orthogonal: `tests/model/test_mesh.py`' examples). A second step would
+fix it too, but it changes every frame by round-off (and every fit's path with
 it); the threshold changes nothing away from the tangent."""
 
 # Vectors inside the frame computation are kept as their three component arrays. Normalising

@@ -65,9 +65,9 @@ def build_mesh(topology: Topology, shape: Shape, pose: Pose) -> Float[Array, "V 
     Works in the dtype of `pose.control_points` (float32 by default, float64 too).
 
     Always through `mesh_function(topology)`'s compiled program, inside a trace too (where
-    it is inlined): run op by op, outside `jit`, a first call compiled each of its hundreds
-    of small operations, 11.6-12.3 s against 1.7 s for the whole program (a second
-    topology 6 s against 1.5 s, a repeated call 0.14 s against 0.5 ms; 2-core CPU).
+    it is inlined): run op by op, outside `jit`, a first call compiles each of its hundreds
+    of small operations, several times slower than compiling the whole program, and every
+    later call is slower too.
     """
     return mesh_function(topology)(shape, pose)
 

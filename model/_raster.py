@@ -1,4 +1,4 @@
-"""Soft silhouette rasteriser: projected triangles → differentiable coverage image.
+"""Soft silhouette rasteriser: triangles → differentiable coverage (architecture.md, "Data flow").
 
 The soft silhouette of SoftRas (Liu et al. 2019, "Soft Rasterizer", eqs 1 and 5): for the
 centre `p` of every pixel and every triangle `k`,
@@ -65,8 +65,8 @@ class SilhouetteSettings(eqx.Module):
     Attributes:
         sigma: `Float[Array, ""]`, the blur `σ` in pixels² (dynamic: a schedule from
             blurry to sharp does not recompile; see `sigma_schedule`).
-        tile: side of the square screen tiles in pixels; static. 8 measured fastest for
-            c-1 at 128² and 256² over σ = 0.25…16 px² (2–3× faster than 16 for σ ≤ 4).
+        tile: side of the square screen tiles in pixels; static. The default, 8, was the
+            fastest measured on the thesis bundle c-1 (`hairfit bench raster`).
         capacity: the number of (tile, triangle) pairs that fit, over the whole image;
             static. `soft_silhouette_auto` or `pairs_needed` size it.
         cutoff: `D` below which a triangle is skipped at a pixel (and so the radius around

@@ -1,4 +1,4 @@
-"""Shape aliases shared by the model's modules (jaxtyping).
+"""Shape aliases shared by the model's modules, for jaxtyping (architecture.md, "Interfaces").
 
 A leading `*batch` means any number of leading axes; one-word shapes carry a leading
 space so jaxtyping reads them as a single named axis (`" n"`).

@@ -15,8 +15,7 @@ def pytest_configure(config):
     with none. Through the environment, which the workers and kernels inherit; a cache
     directory already set there is used as it is. Only compiles over JAX's default second
     are kept (not every one, as `hairfit` keeps them): writing each of the model tests'
-    many small compiles made `tests/model/test_raster.py` 281 s from cold against 201 s
-    without the cache (220 s with the default)."""
+    many small compiles costs more than it saves."""
     if getattr(config, "cache", None) is None:  # pytest's cache plugin turned off
         return
     where = os.environ.setdefault(

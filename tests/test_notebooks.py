@@ -1,11 +1,14 @@
 """The notebooks run end to end (at a small size) and show pictures."""
 
-import os
+import base64
+import io
 from pathlib import Path
 
 import nbclient
 import nbformat
+import numpy as np
 import pytest
+from PIL import Image
 
 # Run in a pytest process of their own, not in xdist's workers: in one of three parallel
 # runs a kernel stopped answering for 8 minutes (both sides idle, cause unknown).
@@ -41,4 +44,8 @@ def test_notebook_runs_and_shows_pictures(path, monkeypatch):
     ]
     assert not errors
     assert len(images) >= 2
-    assert os.environ.get("HAIRFIT_NOTEBOOK_SIZE") == "96"
+    for output in images:  # each a real picture, not a blank one
+        picture = np.asarray(Image.open(io.BytesIO(base64.b64decode(output["data"]["image/png"]))))
+        assert (
+            min(picture.shape[:2]) >= 16 and picture.reshape(-1, picture.shape[-1]).std(0).max() > 5
+        )

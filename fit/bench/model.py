@@ -1,4 +1,6 @@
-"""`hairfit bench model`: the jitted mesh function, one bundle and a batch of 1024.
+"""`hairfit bench model`: the jitted mesh function's speed (architecture.md, "Performance").
+
+One bundle and a batch of 1024.
 
 Bundle: sides 8, rings 16, child_rings 16, children 3, control_points 4 (thesis fig 3.1
 c-1). Parameter sets vary `u`, `β` and the ratios so nothing is constant-folded.
@@ -43,6 +45,7 @@ def _batch(pose: Pose, count: int) -> Pose:
 
 
 def bench_model() -> dict:
+    """The figures of `hairfit bench model`, as a flat dict (times in the keys' units)."""
     topology, shape, pose = _bundle()
     single = mesh_function(topology)
     start = time.perf_counter()

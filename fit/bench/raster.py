@@ -1,4 +1,6 @@
-"""`hairfit bench raster`: the soft silhouette's cost, against a dense reference (issue 3).
+"""`hairfit bench raster`: the soft silhouette's cost (architecture.md, "Performance").
+
+Against a dense reference (issue 3).
 
 Mesh: the thesis configuration c-1 (`data/thesis/fig3_1c1_q3.json`: children 3, sides 8,
 rings 16, child rings 16), framed by an orthographic camera to fill about half the frame.
@@ -24,7 +26,8 @@ SIGMA_BLURRY = 16.0  # px²: an early stage, reported alongside
 
 
 def c1_mesh(size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (V, 2) and faces (F, 3) of configuration c-1 at `size`², half the frame."""
+    """Pixel coordinates (V, 2) and faces (F, 3) of configuration c-1 at `size`², filling
+    half the frame."""
     from fit.io.keyframes import load_keyframes
     from model import OrthographicCamera, build_mesh, mesh_faces
 

@@ -97,7 +97,9 @@ def load_frame(image: str | os.PathLike | np.ndarray | Frame) -> Frame:
 
 def _composited(rgb: np.ndarray, alpha: np.ndarray | None, path: str | None) -> Frame:
     if alpha is None:
-        return Frame(rgb=np.ascontiguousarray(rgb), background=np.zeros(rgb.shape[:2], bool), path=path)
+        return Frame(
+            rgb=np.ascontiguousarray(rgb), background=np.zeros(rgb.shape[:2], bool), path=path
+        )
     a = alpha.astype(np.float32)[..., None] / 255.0
     rgb = np.round(rgb.astype(np.float32) * a + 255.0 * (1.0 - a)).astype(np.uint8)
     return Frame(rgb=rgb, background=alpha < 128, path=path)
@@ -114,8 +116,6 @@ def _to_rgb_alpha(im: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
         rgba = np.asarray(im.convert("RGBA"))
         return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3])
     return np.ascontiguousarray(np.asarray(im.convert("RGB"))), None
-
-
 
 
 def _frame_of_array(image) -> Frame:
@@ -149,5 +149,3 @@ def parse_color(color: tuple[int, int, int] | str) -> tuple[int, int, int]:
     if len(rgb) != 3 or not all(0 <= v <= 255 for v in rgb):
         raise ValueError(f"color must be three values in 0..255, got {color!r}")
     return rgb  # type: ignore[return-value]
-
-

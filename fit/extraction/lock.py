@@ -1,5 +1,6 @@
-"""One lock taken out of a drawn frame, by seed, colour or mask (architecture.md, "Data flow",
-fit/extract).
+"""One lock taken out of a drawn frame (architecture.md, "Data flow", fit/extract).
+
+The lock is found from a seed pixel or its fill colour, or given as a painted mask.
 
 Conventions
 -----------
@@ -82,8 +83,6 @@ model it (`fit.solving.settings.LineArt.bias`); experiments.md has the measureme
 INNER_MARGIN_PX = 3
 """How far inside a lock's outline ink counts as an inner line (`Target.inner_lines`): past
 the inner half of an outline stroke up to `MAX_LINE_PX` wide."""
-
-
 
 
 def _claim_pockets_and_children(
@@ -466,8 +465,6 @@ def extract_lock(
     )
 
 
-
-
 def _seed_from_color(frame: Frame, regions: _Regions, color, name: str) -> tuple[float, float]:
     rgb = parse_color(color)
     lab = cv2.cvtColor(frame.rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab)
@@ -485,5 +482,3 @@ def _seed_from_color(frame: Frame, regions: _Regions, color, name: str) -> tuple
     dist = cv2.distanceTransform(patch.astype(np.uint8), cv2.DIST_L2, 5)
     row, col = np.unravel_index(int(np.argmax(dist)), dist.shape)
     return float(col) + 0.5, float(row) + 0.5
-
-

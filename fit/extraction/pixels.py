@@ -1,5 +1,6 @@
-"""Pixel-grid helpers for extraction: skeleton walks, components, mask downscaling
-(architecture.md, "Data flow", fit/extract).
+"""Pixel-grid helpers for extraction (architecture.md, "Data flow", fit/extract).
+
+Skeleton walks, connected components, mask downscaling.
 
 Pixels are addressed ``(row, col)`` here; skeletons and masks are ``(H, W)`` bool.
 """
@@ -96,5 +97,3 @@ def largest_component(mask: np.ndarray, near: tuple[int, int] | None = None) -> 
     sizes = np.bincount(comp.ravel())
     sizes[0] = 0
     return comp == int(np.argmax(sizes))
-
-

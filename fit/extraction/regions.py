@@ -26,8 +26,6 @@ MAX_LINE_PX = 5.0
 """The widest line-art stroke recognised as ink, in frame pixels."""
 
 
-
-
 # --------------------------------------------------------------------------------------------
 # Segmentation
 
@@ -305,5 +303,3 @@ def _region_colours(regions: _Regions, rgb: np.ndarray) -> _RegionColours:
         median[r] = np.median(lab[paint & (labels == r)], axis=0)
     painted = np.linalg.norm(median - median[regions.background_label], axis=1) >= _PAINTED_DELTA_E
     return _RegionColours(lab, median, painted)
-
-

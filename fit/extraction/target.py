@@ -85,10 +85,9 @@ class Target:
         }
 
 
-
-
 # --------------------------------------------------------------------------------------------
 # Mask -> target
+
 
 def _prune(skel: np.ndarray, dist_in: np.ndarray) -> np.ndarray:
     """Remove spurs: end branches that stick out of their junction's inscribed disc by less
@@ -351,8 +350,6 @@ def target_from_mask(
     )
 
 
-
-
 def draw_target(rgb: np.ndarray, target: Target, truth: dict | None = None) -> np.ndarray:
     """The frame with the target drawn on (contact sheets): mask tinted, contour in green,
     skeleton in blue, tips as red dots, root as a yellow ring, branch points as cyan dots;
@@ -376,5 +373,3 @@ def draw_target(rgb: np.ndarray, target: Target, truth: dict | None = None) -> n
             x, y = int(round(x)), int(round(y))
             cv2.drawMarker(out, (x, y), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 7, 1)
     return out
-
-

@@ -22,6 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 import jsonschema
+import jsonschema.exceptions
 import numpy as np
 
 from fit.errors import HairfitError
@@ -309,7 +310,9 @@ def _from_json(m: dict) -> KeyframeFile:
         )
     head = m.get("head")
     if head is not None:
-        head = Head(tuple(map(float, head["center"])), tuple(map(float, head["radii"])))
+        x, y, z = (float(v) for v in head["center"])
+        a, b, c = (float(v) for v in head["radii"])
+        head = Head((x, y, z), (a, b, c))
     return KeyframeFile(float(m["fps"]), camera, bundles, head)
 
 

@@ -1,0 +1,1 @@
+"""Keyframes → pictures: the moderngl toon renderer, meshes over time, previews (`docs/architecture.md`)."""

@@ -1,4 +1,6 @@
-"""Evaluate a keyframe file: the interpolated pose and mesh of every bundle at any frame.
+"""A keyframe file's interpolated meshes at any frame (model.md §6; architecture.md, fit/preview).
+
+Used by the preview and the export.
 
 One jitted function per topology builds a bundle's mesh straight from its stacked
 keyframes and a (fractional) frame number, so previews and exports of many frames

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from fit.errors import HairfitError
+from fit.extras import require
 from fit.io.atomic import atomic_write_bytes
 from fit.rendering.toon import Mesh, PixelCamera, ToonRenderer, ToonStyle, area_weighted_normals
 
@@ -229,6 +230,7 @@ def write_animation(
         )
         atomic_write_bytes(out, data)
     else:
+        require("imageio_ffmpeg", "video", f"{out}: writing MP4")
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.mp4")
         # JAX warns about os.fork() on any subprocess start; imageio starts ffmpeg with a

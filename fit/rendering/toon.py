@@ -1,4 +1,6 @@
-"""The headless moderngl renderer behind `hairfit preview`: cel shading, outline, coverage masks.
+"""Headless moderngl toon renderer (architecture.md, "Data flow", fit/preview).
+
+Cel shading, outline and coverage masks, behind `hairfit preview` ("The command line").
 
 Input is generic — triangle meshes `(vertices (V, 3), faces (F, 3))` in world space and a
 pixel camera (`architecture.md`, "The keyframe file": a 3×4 matrix from homogeneous world
@@ -14,7 +16,7 @@ row 0 at the top, pixel `(i, j)` covering `[j, j+1) × [i, i+1)`.
   part of the lock passes in front of another.
 - Antialiasing: multisampling (`msaa` samples, resolved before reading back).
 - Coverage masks (`silhouette`): one sample per pixel at its centre, GL's rasterisation
-  rules, no outline, no culling — the hard silhouette that `fit.score` compares.
+  rules, no outline, no culling — the hard silhouette that `fit.scoring` compares.
 
 The GL context comes from EGL (Mesa's llvmpipe on a CPU, the vendor's driver on a GPU); one
 context, its framebuffers and vertex arrays are reused between calls, and vertex buffers are
@@ -92,7 +94,8 @@ class PixelCamera:
         return PixelCamera(self.type, self.image_size, self.matrix @ back @ rotate @ to_pivot)
 
     def depths(self, points: np.ndarray) -> np.ndarray:
-        """`matrix[2] · X` for world points `(n, 3)`: the depth (orthographic) or `w` (perspective)."""
+        """`matrix[2] · X` for world points `(n, 3)`: the depth (orthographic) or `w`
+        (perspective)."""
         return points @ self.matrix[2, :3] + self.matrix[2, 3]
 
     def project(self, points: np.ndarray) -> np.ndarray:

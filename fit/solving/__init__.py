@@ -1,0 +1,1 @@
+"""Target → keyframes: first guess, loss, Optimistix stages, one frame, sequences (`docs/architecture.md`)."""

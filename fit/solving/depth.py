@@ -1,10 +1,10 @@
-"""Which child is in front, read from the drawing's inner lines (architecture.md, "Data
-flow", fit/solve; model.md §4).
+"""Which child is in front, from inner lines (architecture.md, "Data flow", fit/solve).
 
 A view along `z` draws a bundle and its mirror image in depth with the same outline, so the
 outline fit cannot tell which child crosses in front; the drawing's inner lines (the nearer
 child's outline, `fit.extraction.target.Target.inner_lines`) can. `orient_in_depth` keeps
-the solved bundle or its mirror, whichever draws them closer (`fit.solving.solve`).
+the solved bundle or its mirror, whichever draws them closer (`fit.solving.solve`; the
+mirror turns the split angle `β` of model.md §4 to `−β`).
 """
 
 from __future__ import annotations
@@ -163,5 +163,3 @@ def orient_in_depth(
     if misses[1] < MIRROR_GAIN * misses[0]:
         return depth_mirror(params), True
     return params, False
-
-

@@ -1,5 +1,6 @@
-"""The loss per iteration of one frame's first stage, by stepping the solver by hand (for
-the demo's convergence plot; architecture.md, "Data flow", fit/solve).
+"""Loss per BFGS iteration of a first stage (architecture.md, "Data flow", fit/solve).
+
+For the demo's convergence plot: the solver stepped by hand.
 
 `fit.solving.optimise` calls `optimistix.minimise`, which keeps no history. For the demo's plot and
 for looking at convergence, this steps the same BFGS solver on the same loss one

@@ -1,5 +1,4 @@
-"""Target → first guess of the bundle, read off the drawing (architecture.md, "Data flow",
-fit/init; model.md §2-4 for the parameters).
+"""Target → first guess of the bundle (architecture.md, "Data flow", fit/init; model.md §2-4).
 
 The first guess is read off the extracted target, in the camera's world units:
 

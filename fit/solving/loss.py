@@ -1,5 +1,4 @@
-"""The fit's residuals and loss: soft silhouette against the target, plus priors
-(architecture.md, "Data flow", fit/loss: `loss = silhouette(...) + priors`).
+"""The fit's residuals and loss (architecture.md, "Data flow", fit/loss: silhouette + priors).
 
 Solver parameterisation (`FitParams`, one keyframe): guide control points free; `u` through
 a sigmoid onto `U_RANGE`; ratios through a softmax (the simplex); `β` an angle; child edit

@@ -1,5 +1,6 @@
-"""One stage solved with Optimistix, from one start or several (architecture.md, "Data flow",
-fit/solve).
+"""One stage solved with Optimistix (architecture.md, "Data flow", fit/solve).
+
+From one start or several at once.
 
 Every stage is one jitted solve per (topology, resolution, capacity, solver, batch), reused
 across frames and stages (`σ`, the steps and the target are dynamic; `_StepCap` makes the
@@ -58,8 +59,6 @@ from model import (
 CAPACITY_MARGIN = 1.6
 """Capacity compiled for, as a multiple of the pairs the starts need: room for the mesh to
 grow during the stage without overflowing (and being solved again)."""
-
-
 
 
 def _round_up(n: int) -> int:
@@ -329,5 +328,3 @@ def solve_stage(
 @functools.cache
 def _loss_fn(topology: Topology, weights: LossWeights, capacity: int):
     return jax.jit(functools.partial(loss, topology, weights, capacity))
-
-

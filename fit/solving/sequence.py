@@ -1,5 +1,6 @@
-"""A sequence of drawn frames → one keyframe per frame (architecture.md, "Data flow",
-fit/sequence: warm start + smoothness; "Failure policy": nothing is lost).
+"""A sequence of drawn frames → one keyframe each (architecture.md, "Data flow", fit/sequence).
+
+Warm start and smoothness between frames; nothing finished is lost ("Failure policy").
 
 Frames are fitted in order: the first from its first guess (section and taper fitted
 there, then held for the sequence), every later one warm-started from the previous fit
@@ -104,7 +105,8 @@ def _params_of_keyframe(kf: Keyframe, track: Bundle) -> FitParams:
 def choose_children(
     target: Target, camera: Camera, candidates: Sequence[int], settings: SolveSettings
 ) -> tuple[int, dict[int, float]]:
-    """Fit `target` with each `q` of `candidates`; the best by `1 − IoU + CHILD_PENALTY (q−1)`."""
+    """Fit `target` with each `q` of `candidates`; the best by
+    `1 − IoU + CHILD_PENALTY (q − 1)`, and every candidate's score."""
     scores = {}
     for q in sorted(set(max(1, int(c)) for c in candidates)):
         guess = first_guess(target, camera, children=q, hidden_gap=settings.line.hidden_gap)
@@ -118,7 +120,7 @@ def choose_children(
 def fit_sequence(
     targets: Sequence[Target],
     names: Sequence[str],
-    out: str | os.PathLike,
+    out: str | os.PathLike | None,
     *,
     children: int | None = None,
     camera: Camera | None = None,
@@ -133,7 +135,7 @@ def fit_sequence(
     Args:
         targets: one per frame, all of one size.
         names: the frames' file names (for the reports).
-        out: the keyframe file, rewritten atomically after every frame.
+        out: the keyframe file, rewritten atomically after every frame (None: none).
         children: `q` for the whole sequence (None: `estimate_children`).
         camera: the camera (None: `init`'s, or `frame_camera` of the first frame).
         init: a keyframe file whose first bundle's last keyframe starts the first frame
@@ -150,7 +152,7 @@ def fit_sequence(
         )
     done: list[Keyframe] = []
     track: Bundle | None = None
-    if resume and Path(out).exists():
+    if resume and out is not None and Path(out).exists():
         existing = load_keyframes(out)
         if existing.bundles:
             track = existing.bundles[0]
@@ -244,7 +246,8 @@ def fit_sequence(
         done.append(keyframe)
         bundle = Bundle("lock", topology, shape[0], shape[1], shape[2], shape[3], list(done))
         kf_file = KeyframeFile(fps, camera, [bundle])
-        save_keyframes(out, kf_file)
+        if out is not None:
+            save_keyframes(out, kf_file)
         previous = result.params
         report = FrameReport(
             names[k],

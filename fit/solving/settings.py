@@ -1,5 +1,6 @@
-"""How one frame is solved, and what it gives back: `Stage`, `LineArt`, `SolveSettings`,
-`FitResult` (architecture.md, "Data flow", fit/solve).
+"""How one frame is solved, and the result (architecture.md, "Data flow", fit/solve).
+
+`Stage`, `LineArt`, `SolveSettings`, `FitResult`.
 
 The shipped settings (`SolveSettings()`) fit a drawn frame at 256²; `thorough_settings`
 (`hairfit fit --thorough`) trade time for accuracy at up to 512². Sizes are the frame's
@@ -129,7 +130,8 @@ THOROUGH_STARTS_MORE = ((0.75, 0.0), (0.75, -0.15))
 """`(Δβ, Δu)` starts that `thorough_settings` adds to the shipped five: `β` up to 43°."""
 THOROUGH_SMOOTH = 2.0
 """`LossWeights.smooth` of `thorough_settings` (the shipped 0.5): the child offsets held
-straighter, so that a 512² fit does not bend them to reach a wrong split (`u`)."""
+straighter, because at 512² the fits that missed `u` had bent them (with the other prior
+terms) far more than fits from the true keyframes."""
 
 
 THOROUGH_SIGMA = 0.1
@@ -315,5 +317,3 @@ class FitResult:
     fallback: bool
     message: str
     mirrored: bool = False
-
-

@@ -1,9 +1,9 @@
-"""Hard and line-closed silhouettes of a fit: what the reported IoU sees (architecture.md,
-"Data flow", fit/solve; "The command line", `hairfit fit --json` `iou`).
+"""A fit's hard silhouettes, as the reported IoU sees them (architecture.md, fit/solve).
 
-The reported IoU is measured on a near-hard render (`IOU_SIGMA`, nearest-layer union), the
-same pixels as OpenGL's silhouette; with line art modelled, on the silhouette closed by half
-a line (`closed_silhouette`), as the drawing's outline would show it.
+The reported IoU (`hairfit fit --json`, "The command line") is measured on a near-hard
+render (`IOU_SIGMA`, nearest-layer union), the same pixels as OpenGL's silhouette; with line
+art modelled, on the silhouette closed by half a line (`closed_silhouette`), as the
+drawing's outline would show it.
 """
 
 from __future__ import annotations
@@ -39,8 +39,6 @@ product puts it ~0.18 px outside, which costs thin children IoU
 (`model.SilhouetteSettings.union`)."""
 
 
-
-
 CLOSING_SUPERSAMPLE = 3
 """How many times finer each way the grid is on which `closed_silhouette` shrinks the grown
 mesh back (the line art's closing), at most: the finer grid stays within
@@ -49,8 +47,6 @@ pixel's share of an odd grid is never exactly ½; on an even one an edge through
 pixel's centre ties."""
 CLOSING_MAX_SAMPLES = 1 << 22
 """The most samples `closed_silhouette`'s finer grid may hold (`closing_supersample`)."""
-
-
 
 
 # -------------------------------------------------------------------------- one frame
@@ -139,7 +135,3 @@ def _hard_fn(capacity: int, size: tuple[int, int], grow: float = 0.0):
 
 
 _decode = jax.jit(decode)
-
-
-
-

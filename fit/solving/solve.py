@@ -1,5 +1,6 @@
-"""One frame fitted: a first guess → a keyframe matching the drawn lock (architecture.md,
-"Data flow", fit/solve).
+"""One frame fitted: first guess → keyframe (architecture.md, "Data flow", fit/solve).
+
+The keyframe matches the drawn lock.
 
 - *Coarse to fine*: `SolveSettings.stages`, a small soft silhouette first, then sharper and
   larger (`fit.solving.settings.DEFAULT_STAGES`); each stage is one solve
@@ -193,7 +194,3 @@ def fit_guess(
     return fit_frame(
         target, camera, guess.topology, encode(guess), settings, b_over_a=guess.b / guess.a
     )
-
-
-
-

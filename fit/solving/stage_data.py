@@ -1,5 +1,6 @@
-"""A target cropped and resized for one stage: the solve's `FitData` (architecture.md, "Data
-flow", fit/solve).
+"""A target cropped and resized for one stage (architecture.md, "Data flow", fit/solve).
+
+The solve's `FitData`.
 
 `make_data` brings the target to a stage's resolution (the whole frame, or a square window
 around the lock for large frames), grows it by the line art and the stage's soft edge
@@ -41,8 +42,6 @@ from model import (
 WINDOW_ABOVE = 1.5
 """Frames whose longer side is above this × the largest stage size are fitted in a
 `lock_window` (each stage `size × size`); others whole."""
-
-
 
 
 # ------------------------------------------------------------------------------- data
@@ -255,5 +254,3 @@ def inner_line_weight(
     pad = np.zeros_like(step[:, :1])
     share = 0.5 * (np.concatenate([pad, step], 1) + np.concatenate([step, pad], 1))
     return shown * np.sqrt(share / max(area, 1.0))
-
-

@@ -83,8 +83,8 @@ def _fit_thorough(tmp_path, capsys):
 
 
 def test_thorough_reaches_the_fit(tmp_path, capsys, monkeypatch):
-    """`--thorough` fits with `fit.solve.thorough_settings` for the frame's size (here a
-    spy that returns the tests' small settings, told the command's solver)."""
+    """`--thorough` fits with `fit.solving.settings.thorough_settings` for the frame's size
+    (here a spy that returns the tests' small settings, told the command's solver)."""
     monkeypatch.setattr(solve, "DEFAULT_STAGES", SMALL.stages)
     asked = []
 

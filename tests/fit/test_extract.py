@@ -1,4 +1,4 @@
-"""`fit.extract`: one lock out of a drawn frame (issue 4).
+"""`fit.extraction`: one lock out of a drawn frame (issue 4).
 
 Small frames drawn here test one difficulty each; the shipped synthetic set
 (`data/synthetic`, made by `data/make_synthetic.py`) carries the accuracy figures.
@@ -478,7 +478,8 @@ def test_sequences_have_ground_truth():
 
 
 def test_real_drawings_match_painted_masks():
-    """No bar in the issue (it asks for the figures): a floor under today's 0.91-0.95."""
+    """No bar in the issue (it asks for the figures): a floor (IoU ≥ 0.90) under the
+    figures measured when it was written."""
     man = json.loads((DATA / "real" / "manifest.json").read_text())
     for f in man["frames"]:
         frame = load_frame(DATA / "real" / f["file"])

@@ -1,4 +1,5 @@
-"""`fit.preview` and its GL renderer `fit._toon`: exact coverage, toon look, files, CLI."""
+"""`fit.rendering.preview` and its GL renderer `fit.rendering.toon`: exact coverage, toon
+look, files, CLI."""
 
 from __future__ import annotations
 
@@ -200,7 +201,7 @@ def test_a_renderer_draws_the_same_after_another_was_made_and_released(renderer)
     """Each renderer has a GL context of its own and makes it current for each drawing:
     another one made (which makes its own current) and released leaves this one drawing
     what it is given, its buffers filled in its own context, not in none (there, the
-    last mesh drawn was drawn again: `python -m fit.recovery` called in a test beside the
+    last mesh drawn was drawn again: `python -m fit.bench.recovery` called in a test beside the
     test's own renderer)."""
     first, then = (
         keyframe_meshes(load_keyframes(Q3), 0.0),

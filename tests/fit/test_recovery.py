@@ -1,5 +1,5 @@
 """Accuracy item 1's pipeline (issue 5) at 256²: bundles drawn by OpenGL from known
-keyframes, extracted and fitted (`fit/recovery.py`), with the shipped settings and one
+keyframes, extracted and fitted (`fit/bench/recovery.py`), with the shipped settings and one
 bundle with the thorough ones. The line model and the extraction are checked here; the
 bars themselves are met at 512² with the thorough settings (`test_accuracy_at_512.py`,
 `hairfit bench recovery`), and where the shipped settings miss them at 256² the strict
@@ -77,21 +77,19 @@ def drawn(renderer):
 
 
 def test_the_fitted_bundle_is_the_drawn_one_not_the_drawing_grown_by_its_line(recoveries):
-    """The fit's bare silhouette against the true one (not the issue's bar: a floor). The
-    extraction gives the toon's outline middle, a pixel outside the bundle; fitting that
-    as the bare silhouette made every bundle too wide: true-silhouette IoU median 0.79.
-    Measured with the exact near-hard silhouette (`fit.solve.IOU_SIGMA`): median 0.975,
-    min 0.925 on CI's 8 (SoftRas' product, ~0.18 px fat, gave 0.953 and 0.915)."""
+    """The fit's bare silhouette against the true one, on the exact near-hard silhouette
+    (`fit.solving.silhouette.IOU_SIGMA`): median ≥ 0.96, min ≥ 0.90 (not the issue's bar:
+    a floor). The extraction gives the toon's outline middle, a pixel outside the bundle;
+    a fit that took that for the bare silhouette would come out too wide."""
     truth = [r.iou_truth for r in recoveries]
     assert np.median(truth) >= 0.96 and min(truth) >= 0.90, np.round(truth, 3)
 
 
 def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, recoveries, drawn):
-    """`fit.extract.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings` models):
-    CI's 8 keyframes, their silhouettes closed by the line model, against the extraction of
-    their drawings (no fit): IoU median 0.970 with the bias left out
-    (`Recovery.iou_of_truth`, as the recovery runs), 0.983 with it, min 0.960 and 0.971
-    (0.950 and 0.959 while a tip drawn in line only was cut short)."""
+    """`fit.extraction.lock.BOUNDARY_BIAS_PX` (`LineArt.bias`, which `thorough_settings`
+    models): CI's 8 keyframes, their silhouettes closed by the line model, against the
+    extraction of their drawings (no fit) score a median IoU at least 0.008 higher with the
+    bias than without (`Recovery.iou_of_truth`, as the recovery runs), and a higher min."""
     line = LineArt(renderer.style.outline_px, outside=True, bias=BOUNDARY_BIAS_PX)
     unbiased = [r.iou_of_truth for r in recoveries]
     biased = [iou_of_truth(config, target, line) for config, target in drawn]
@@ -102,12 +100,11 @@ def test_the_line_model_places_the_boundary_where_the_extraction_does(renderer, 
 
 
 def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer, drawn):
-    """`fit.extract.BOUNDARY_BIAS_PX`, measured directly (`boundary_offset`: the keyframe's
-    closed silhouette to a fraction of a pixel against the extracted mask, no fit): on
-    CI's 8 drawings the boundary lies 0.128 px outside the line's middle (median; 0.091 on
-    the bench's 20 at 256², 0.088 at 512²), 0.282 px from it on average (0.274 and 0.257;
-    whole pixels alone put ~¼ px there). With the boundary left on the stroke's darkest
-    pixels (`fit.extract._settle_on_line_centre` skipped) it lay 0.173 px inside, 0.303 off."""
+    """`fit.extraction.lock.BOUNDARY_BIAS_PX`, measured directly (`boundary_offset`: the
+    keyframe's closed silhouette to a fraction of a pixel against the extracted mask, no
+    fit): on CI's 8 drawings the median signed offset is within 0.05 px of the bias, and
+    the boundary at most 0.30 px from the line's middle on average (whole pixels alone put
+    about ¼ px there)."""
     from fit.bench.recovery import boundary_offset
 
     line = LineArt(renderer.style.outline_px, outside=True)
@@ -120,12 +117,11 @@ def test_the_extraction_puts_the_boundary_where_its_bias_says(renderer, drawn):
 def test_the_outlined_region_is_the_keyframe_grown_by_its_line_to_a_tenth_of_a_pixel(
     renderer, drawn
 ):
-    """`fit.extract.Target.outlined_distance` (what `thorough_settings` fits): where the
-    drawing's background begins, against the keyframe's mesh grown by the toon's line
-    (`boundary_offset(outlined=True)`, no fit). On CI's 8 drawings 0.117 px off on average
-    (median; the mask's edge 0.282 px from its own), 0.005 px out (median; 0.075 px in with
-    `OUTLINED_OFFSET_PX` left out); 0.117 and −0.002 on the bench's 20 at 256², 0.110 and
-    0.009 at 512²."""
+    """`fit.extraction.target.Target.outlined_distance` (what `thorough_settings` fits):
+    where the drawing's background begins, against the keyframe's mesh grown by the toon's
+    line (`boundary_offset(outlined=True)`, no fit): on CI's 8 drawings the median signed
+    offset within 0.04 px and the mean distance at most 0.15 px (the mask's edge, whole
+    pixels, lies farther)."""
     from fit.bench.recovery import boundary_offset
 
     line = LineArt(renderer.style.outline_px, outside=True)
@@ -136,12 +132,9 @@ def test_the_outlined_region_is_the_keyframe_grown_by_its_line_to_a_tenth_of_a_p
 
 
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
-    """The line model (`fit.solve.LineArt`) and the extraction agree where no gap is shut:
-    each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU bar (0.987 and
-    0.988 on CI's two, 0.994 with `LineArt.bias`; 0.974 and 0.976 while the closing of the
-    line art in the reported IoU was ~0.1 px thin, `fit.solve.closed_silhouette`). With
-    children they score 0.965-0.988 on CI's six: the line hides the start of the gaps
-    (`NOT_YET`)."""
+    """The line model (`fit.solving.settings.LineArt`) and the extraction agree where no
+    gap is shut: each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU
+    bar. With children they need not: the line hides the start of the gaps (`NOT_YET`)."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 
@@ -150,10 +143,9 @@ def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(
 def test_the_extraction_keeps_a_childs_tip_drawn_in_line_only_beside_a_sliver(renderer, k):
     """Where a child's tip is narrower than its outline it is drawn as one dark stroke, and
     here it runs beside the sliver of white that the children's outlines shut in at their
-    fork (`fit.extract._claim_tip_strokes`): counted as a region of its own, the sliver
-    left the stroke between two regions, and the tip was cut off 11.4 and 8.1 px short
-    (the truth's IoU against the extraction 0.950 and 0.965; 0.963 and 0.976 kept, 0.971
-    and 0.975 with `fit.extract._PLATEAU_PX` too)."""
+    fork (`fit.extraction.lock._claim_tip_strokes`): the tip is kept, every pixel of the
+    true silhouette within 1.5 px of the extracted mask (counted as a region of its own,
+    the sliver would leave the stroke between two regions and cut the tip short)."""
     from scipy import ndimage as ndi
 
     config = bench_configurations(SIZE, 15)[k]
@@ -172,8 +164,7 @@ def own_silhouette(renderer):
 
 def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
     """The reported IoU's silhouette (`union="nearest"`) of the true keyframe against
-    OpenGL's: 0.9985 here, 0.988–0.9996 on the bench's 20 (SoftRas' product, ½ outside
-    the outline, gave 0.947–0.98 on the same meshes)."""
+    OpenGL's: IoU ≥ 0.995 (SoftRas' product, ½ outside the outline, would score lower)."""
     assert own_silhouette.iou_of_truth >= 0.995
 
 
@@ -230,8 +221,8 @@ def test_the_recovery_models_the_bias_the_settings_give_unless_told(renderer, mo
 def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
     """The bundle mirrored in depth (`β → −β`) has the same outline, which the fit's loss
     cannot tell apart; the drawing's inner lines (the nearer child's outline across the
-    farther) and tones can (`inside_difference`). Measured: 7.4 here, 1.8–11.9 over the
-    bench's 15 split bundles; fits started at their keyframes 1.2–4.2."""
+    farther) and tones can (`inside_difference` above 5 against the mirror, 0 against
+    itself)."""
     from fit.rendering.toon import Mesh
     from model import mesh_faces
 
@@ -246,7 +237,7 @@ def test_the_inside_of_a_drawing_tells_a_bundle_from_its_mirror_image(renderer):
 
 @pytest.mark.parametrize("k", [1, 3])  # q 2, β −39°; q 4, β −35°
 def test_the_drawings_inner_lines_turn_a_fit_in_the_depth_mirror_round(renderer, k):
-    """`fit.solve.orient_in_depth`: the bundle and its mirror image in depth
+    """`fit.solving.depth.orient_in_depth`: the bundle and its mirror image in depth
     (`depth_mirror`) have the same outline; the drawing's inner lines keep the bundle as
     drawn and turn its mirror image back to it, and a target without a drawing (a mask as
     given) leaves either as it is."""
@@ -331,7 +322,7 @@ def test_recovered_split_axis_where_observable(recoveries):
 
 
 THOROUGH_BUNDLE = 1
-"""Two children, `β` −39° (one fit: three, one per `q`, added 3.6 min to the suite)."""
+"""Two children, `β` −39°: one thorough fit (one per `q` would cost the suite minutes)."""
 
 
 @pytest.fixture(scope="module")
@@ -341,12 +332,9 @@ def thorough_recovery(renderer):
 
 
 def test_a_thorough_fit_at_256_recovers_the_split_axis_ratios_and_outline(thorough_recovery):
-    """`fit.solve.thorough_settings` at 256² (`hairfit fit --thorough`), on the bundle whose
-    `β` the shipped fits leave 13-27° off in five of six draws (above): in each of three
-    draws `β` 0.2°, 2.0°, 1.6° off, the ratios 0.008, 0.035, 0.005, IoU 0.981, 0.979, 0.980
-    (`u` 0.012, 0.050, 0.014: not asserted). Over the bench's 20 `β` within 10° on all 13
-    observable in each draw (max 8.7°, 6.1°, 8.6°); not the other bars: `u` within 0.03 on
-    8-9 of the 15 split, the ratios within 0.05 on 10-13, the IoU at 0.97 on 11-12."""
+    """`fit.solving.settings.thorough_settings` at 256² (`hairfit fit --thorough`), on the
+    bundle whose `β` the shipped fits often leave off (above): `β`, the ratios and the IoU
+    meet their bars (`u` is not asserted: it is not reliably met at 256²)."""
     r = thorough_recovery
     assert r.children == 2 and r.beta_observable
     off = misses({THOROUGH_BUNDLE: r})
@@ -378,7 +366,7 @@ def test_the_bench_reports_the_inside_of_split_bundles_only():
 
 
 def test_the_summary_counts_each_bar_over_its_own_bundles():
-    """`python -m fit.recovery`'s counts and the bundles off each bar (`misses`, which the
+    """`python -m fit.bench.recovery`'s counts and the bundles off each bar (`misses`, which the
     accuracy tests assert on): the IoU over all, `u` and the ratios over the split, `β` over
     the split where it is observable."""
 
@@ -443,9 +431,9 @@ def test_the_recovery_bench_fits_every_draw_thoroughly_with_its_starts_moved(mon
 
 
 def test_the_recovery_command_fits_the_bundles_named_from_where_it_is_told(monkeypatch, capsys):
-    """`python -m fit.recovery --only 3 1 --start truth --outline-only`: those two bundles,
-    in that order, each fitted from its keyframe to its own silhouette, one row each (with
-    the loss, to compare starts), then the summary over them; `--inner` adds the
+    """`python -m fit.bench.recovery --only 3 1 --start truth --outline-only`: those two
+    bundles, in that order, each fitted from its keyframe to its own silhouette, one row
+    each (with the loss, to compare starts), then the summary over them; `--inner` adds the
     inner-line stage; a bundle past `--bundles` is refused by name (the fits are stood in
     for)."""
     import json
@@ -498,7 +486,7 @@ def _inner_cost(config, params, data):
 
 @pytest.mark.parametrize("k", [3, 14])  # q 4, β −35°; q 3
 def test_the_drawings_inner_lines_tell_the_true_ratios_from_ones_moved(renderer, k):
-    """`fit.loss.inner_line_residuals`: where the bundle would draw a child's outline
+    """`fit.solving.loss.inner_line_residuals`: where the bundle would draw a child's outline
     inside the lock, the drawing has its inner line (the true keyframe's outline points lie
     within a pixel of the lines' middles); with the ratios moved the points miss them."""
     import equinox as eqx

@@ -1,4 +1,4 @@
-"""`fit.score` against values worked out by hand, and against brute-force references."""
+"""`fit.scoring` against values worked out by hand, and against brute-force references."""
 
 from __future__ import annotations
 

@@ -33,8 +33,8 @@ def test_unsplit_drawn_lock_bfgs():
 
 
 def test_levenberg_marquardt_improves_on_the_first_guess():
-    # The sharp stage: with the first guess now as wide as the drawing, the blurry σ = 0.5
-    # stage lowers its own loss but not the near-hard IoU (0.918 → 0.888 in 8 LM steps).
+    # The sharp stage: with the first guess as wide as the drawing, the blurry σ = 0.5
+    # stage lowers its own loss but not the near-hard IoU.
     lm = dataclasses.replace(SMALL, solver="lm", stages=SMALL.stages[1:2])
     entry, guess, result = _fit(
         0, dataclasses.replace(lm, stages=(dataclasses.replace(lm.stages[0], steps=0),))
@@ -47,25 +47,23 @@ def test_levenberg_marquardt_improves_on_the_first_guess():
 
 
 def test_split_drawn_lock():
-    # lock_001 (q = 2): 0.86 before the first guess read the width from the covered mask
-    # and the ratios from the drawn children; 0.938 after.
+    # lock_001 (q = 2): the first guess reads the width from the covered mask and the
+    # ratios from the drawn children.
     entry, guess, result = _fit(1)
     assert result.iou >= 0.92, result.iou
     assert abs(result.keyframe.u - entry["u"]) <= 0.03
 
 
 DRAWN_IN_CI = 12
-"""The first 12 of the 24 shipped synthetic frames (each q at least twice): all 24 took the
-fixture 306 s alone and ~350 s in the suite (a frame 3-20 s after its topology's first, which
-compiled for 25-36 s); `hairfit bench fit` fits the 24 with every start (`iou_min`)."""
+"""The first 12 of the 24 shipped synthetic frames (each q at least twice): all 24 would
+take the suite minutes; `hairfit bench fit` fits the 24 with every start (`iou_min`)."""
 
 
 @pytest.fixture(scope="module")
 def drawn_fits():
     # Accuracy item 2 at full size: shipped synthetic frames (drawn in 2D, not by the
     # model), their ground-truth masks as the targets, the shipped stages from one start
-    # (the (β, u) starts buy β and u, not outline: over the 24, min 0.9647, median 0.9876
-    # either way).
+    # (the (β, u) starts buy β and u, not outline).
     entries = manifest(SYNTHETIC)[:DRAWN_IN_CI]
     return [
         (entry, _fit(i, SolveSettings(starts=((0.0, 0.0),)))[2]) for i, entry in enumerate(entries)
@@ -172,8 +170,8 @@ def test_the_line_shuts_gaps_narrower_than_itself_in_the_target():
 
 def test_the_grown_target_keeps_its_area_to_a_fraction_of_a_pixel():
     """A disc grown by half a line: coverage by the signed distance gives the grown disc's
-    area; thresholding it at pixel centres grew this disc by ~1.27 px (fits a fraction of
-    a pixel too wide on a diagonal lock)."""
+    area; thresholding it at pixel centres would grow the disc by over a pixel (fits a
+    fraction of a pixel too wide on a diagonal lock)."""
     from fit.extraction.target import target_from_mask
     from fit.solving.loss import LossWeights, encode
     from fit.solving.settings import LineArt
@@ -192,8 +190,8 @@ def test_the_grown_target_keeps_its_area_to_a_fraction_of_a_pixel():
 def test_the_closed_silhouette_of_a_lock_without_gaps_is_the_mesh_grown_by_the_rest():
     """Grown by a whole line and shrunk by half of it, a lock with no gap narrower than the
     line is the mesh grown by half a line (here rendered 4× finer and sharp, then averaged
-    down), on its diagonal edges too: shrinking on the frame's own pixels left a diagonal
-    edge's staircase up to half a pixel out (IoU 0.983 here)."""
+    down), on its diagonal edges too: shrinking on the frame's own pixels would leave a
+    diagonal edge's staircase up to half a pixel out."""
     import cv2
     import jax.numpy as jnp
 
@@ -368,8 +366,8 @@ def test_starts_through_is_how_many_stages_every_start_is_solved_through(monkeyp
 
 
 def test_stages_that_differ_in_steps_only_share_one_compile():
-    """A stage's steps are dynamic (`fit.solve._StepCap`): the solve stops after exactly
-    that many (it does not converge in so few), and one compile serves every count."""
+    """A stage's steps are dynamic (`fit.solving.optimise._StepCap`): the solve stops after
+    exactly that many (it does not converge in so few), and one compile serves every count."""
     from fit.solving.loss import encode
     from fit.solving.optimise import _solve_fn, solve_stage
     from fit.solving.settings import Stage
@@ -394,15 +392,11 @@ def test_stages_that_differ_in_steps_only_share_one_compile():
 
 
 def test_a_blurry_stage_grows_its_target_by_how_much_farther_out_its_soft_edge_lies():
-    """SoftRas' product passes ½ outside a tube's outline (`fit.solve.soft_edge_px`), the
-    farther the blurrier, and the 128² stage (σ = 0.3) thinned the fit: a four-child
-    bundle started at its own keyframe went from IoU 0.99 to 0.83 there. With
-    `SolveSettings.soft_edge` each stage's target is grown by how much farther out its
-    edge lies than the last stage's (`stage_edge_px`), so that its minimum is the last
-    stage's. Measured on the bundles of `fit.recovery`: the growth that minimised the true
-    keyframe's silhouette residual was 0.6–0.8 px at σ = 0.3 (this gives 0.71), and
-    0.1–0.2 px at σ = 0.02 against OpenGL's silhouette but −0.1–0.1 against the extraction
-    of its drawing (which lies ~0.1 px out), so the last stage is left as it is."""
+    """SoftRas' product passes ½ outside a tube's outline
+    (`fit.solving.settings.soft_edge_px`), the farther the blurrier, so a blurry stage
+    thins the fit. With `SolveSettings.soft_edge` each stage's target is grown by how much
+    farther out its edge lies than the last stage's (`stage_edge_px`), so that its minimum
+    is the last stage's; the last stage is left as it is."""
     import dataclasses
 
     from fit.extraction.target import target_from_mask
@@ -499,7 +493,7 @@ def test_the_line_arts_closing_is_neither_thinned_nor_open_at_a_narrow_gap():
     """`closed_silhouette` (the reported IoU's, with a line) against exact closings: a disk
     grown by a line and shrunk by half of it is the disk grown by half a line, to 0.03 px
     of boundary on average over disks of random radius and sub-pixel centre (the finer
-    grid alone, 4× then, left it 0.14 px thin). Two disks 1.2 px apart, grown by 1 px and
+    grid alone would leave it thin). Two disks 1.2 px apart, grown by 1 px and
     shrunk by 0.5, are joined across the gap, which the disks grown by the difference
     leave open (the finer grid's part); grown by 0.5 px (less than half the gap), not."""
     from fit.solving.silhouette import closed_silhouette, closing_supersample
