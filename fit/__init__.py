@@ -30,7 +30,7 @@ from fit.errors import HairfitError
 _PUBLIC = {
     "load_frame": "fit.extraction.frame",
     "Frame": "fit.extraction.frame",
-    "extract_lock": "fit.api",
+    "extract_lock": "fit.extraction.lock",
     "Target": "fit.extraction.target",
     "fit_frames": "fit.api",
     "FitFrames": "fit.api",
@@ -79,8 +79,9 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from fit.api import FitFrames, export, extract_lock, fit_frames, preview, render, score
+    from fit.api import FitFrames, export, fit_frames, preview, render, score
     from fit.extraction.frame import Frame, load_frame
+    from fit.extraction.lock import extract_lock
     from fit.extraction.target import Target
     from fit.io.keyframes import (
         Bundle,

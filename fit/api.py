@@ -16,11 +16,9 @@ from typing import cast
 import numpy as np
 
 from fit.errors import HairfitError
-from fit.extraction import lock
-from fit.extraction.frame import Frame, load_frame
-from fit.extraction.target import Target
+from fit.extraction.frame import Frame
+from fit.extraction.lock import extract_lock
 from fit.io.keyframes import KeyframeFile, load_keyframes
-from fit.io.masks import read_mask
 from fit.solving.sequence import FrameReport
 from fit.solving.settings import SolveSettings
 
@@ -289,21 +287,3 @@ def export(
     if format == "glb":
         return [Path(export_glb(kf, Path(out), fps))]
     raise HairfitError(f"--format must be glb or obj, got {format!r}")
-
-
-def extract_lock(
-    image: Image,
-    *,
-    seed: tuple[float, float] | None = None,
-    color: str | tuple[int, int, int] | None = None,
-    mask: str | os.PathLike | np.ndarray | None = None,
-    root: tuple[float, float] | None = None,
-) -> Target:
-    """The lock under `seed` (or of fill `color`, or the painted `mask`: a path or an
-    ``(H, W)`` array) in a drawn frame: `fit.extraction.lock.extract_lock`."""
-    chosen = [v for v in (seed, color, mask) if v is not None]
-    if len(chosen) != 1:
-        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
-    if mask is not None and not isinstance(mask, np.ndarray):
-        mask = read_mask(mask)
-    return lock.extract_lock(load_frame(image), seed=seed, color=color, mask=mask, root=root)

@@ -90,9 +90,11 @@ def extract(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Take the lock under --seed (or of --color, or --mask) out of a drawn frame."""
-    from fit.api import extract_lock
+    from fit.extraction.lock import extract_lock
     from fit.io.masks import save_mask
 
+    if sum(v is not None for v in (seed, color, mask)) != 1:
+        raise HairfitError("give exactly one of --seed X,Y, --color or --mask")
     target = extract_lock(
         frame,
         seed=parse_xy(seed, "--seed") if seed is not None else None,

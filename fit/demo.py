@@ -57,9 +57,9 @@ def _label(image: np.ndarray, text: str) -> np.ndarray:
 def thesis_gallery(report: Report) -> None:
     """Step 1: every thesis configuration rendered front and side, and exported."""
     from fit.io.export import export_glb, export_obj
-    from fit.io.keyframes import load_keyframes
+    from fit.io.keyframes import Camera, load_keyframes
     from fit.rendering.preview import keyframe_meshes, over_background
-    from fit.rendering.toon import PixelCamera, ToonRenderer
+    from fit.rendering.toon import ToonRenderer
 
     files = sorted((DATA / "thesis").glob("*.json"))
     if not files:
@@ -71,7 +71,7 @@ def thesis_gallery(report: Report) -> None:
     for path in files:
         kf = load_keyframes(path)
         meshes = keyframe_meshes(kf, kf.frames[0])
-        camera = PixelCamera.from_any(kf.camera)
+        camera = Camera.from_any(kf.camera)
         pivot = np.concatenate([m.vertices for m in meshes]).mean(axis=0)
         front = over_background(renderer.render(meshes, camera))
         side = over_background(renderer.render(meshes, camera.orbited(np.pi / 2, pivot)))

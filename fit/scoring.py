@@ -234,8 +234,8 @@ def score_keyframe_file(
     """Score each keyframe's hard silhouette against its drawn frame's mask.
 
     Args:
-        keyframes_path: the keyframe file; its keyframes (sorted by frame number, over all
-            bundles) pair with `frames` in order.
+        keyframes_path: the keyframe file, or a loaded `KeyframeFile`; its keyframes
+            (sorted by frame number, over all bundles) pair with `frames` in order.
         frames: the drawn frames, one per keyframe.
         masks: the reference masks, one per frame; or None to extract them with `seed`.
         seed: `(x, y)` pixel inside the lock in every frame
@@ -245,12 +245,16 @@ def score_keyframe_file(
     Returns:
         `{"frames": [{"frame", "keyframe", <FrameScore fields>}, ...], "mean": {...}}`.
     """
-    from fit.io.keyframes import load_keyframes
+    from fit.io.keyframes import KeyframeFile, load_keyframes
     from fit.rendering.preview import silhouettes
 
     if (masks is None) == (seed is None):
         raise HairfitError("score needs the reference masks: give --masks MASK... or --seed X,Y")
-    keyframes = load_keyframes(keyframes_path)
+    keyframes = (
+        keyframes_path
+        if isinstance(keyframes_path, KeyframeFile)
+        else load_keyframes(keyframes_path)
+    )
     keys = keyframes.frames
     if not frames:
         raise HairfitError("score needs the drawn frames: --frames FRAME... (one per keyframe)")

@@ -12,7 +12,7 @@ import functools
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 DEGREE = 3
 
@@ -59,7 +59,7 @@ def _is_static(t) -> bool:
     return isinstance(t, np.ndarray)
 
 
-def basis(t: Float[Array, " n"], control_points: int) -> Float[Array, "n c"]:
+def basis(t: Float[ArrayLike, " n"], control_points: int) -> Float[Array | np.ndarray, "n c"]:
     """Cubic basis functions `N_{k,3}(t)` of the clamped spline, one column per control point.
 
     A NumPy `t` gives a constant NumPy matrix (computed in float64 at trace time); a JAX
@@ -74,7 +74,9 @@ def basis(t: Float[Array, " n"], control_points: int) -> Float[Array, "n c"]:
     return _basis_of_degree(t, clamped_knots(control_points), DEGREE)
 
 
-def basis_derivative(t: Float[Array, " n"], control_points: int) -> Float[Array, "n c"]:
+def basis_derivative(
+    t: Float[ArrayLike, " n"], control_points: int
+) -> Float[Array | np.ndarray, "n c"]:
     """`d N_{k,3} / dt` at `t`, one column per control point."""
     if not _is_static(t):
         t = jnp.clip(jnp.asarray(t), 0.0, 1.0)
@@ -100,12 +102,12 @@ def basis_derivative(t: Float[Array, " n"], control_points: int) -> Float[Array,
 
 def evaluate(points: Float[Array, "c 3"], t: Float[Array, " n"]) -> Float[Array, "n 3"]:
     """The curve `M(t) = Σ_k N_{k,3}(t) C_k` at each `t`."""
-    return basis(t, points.shape[0]) @ points
+    return basis(t, points.shape[0]) @ points  # pyright: ignore[reportReturnType]
 
 
 def evaluate_derivative(points: Float[Array, "c 3"], t: Float[Array, " n"]) -> Float[Array, "n 3"]:
     """The tangent `M'(t)` (not normalised) at each `t`."""
-    return basis_derivative(t, points.shape[0]) @ points
+    return basis_derivative(t, points.shape[0]) @ points  # pyright: ignore[reportReturnType]
 
 
 @functools.cache

@@ -191,7 +191,7 @@ class PerspectiveCamera(AbstractCamera):
 
 Camera = OrthographicCamera | PerspectiveCamera
 
-_KINDS: dict[str, type[AbstractCamera]] = {
+_KINDS: dict[str, type[OrthographicCamera] | type[PerspectiveCamera]] = {
     "orthographic": OrthographicCamera,
     "perspective": PerspectiveCamera,
 }

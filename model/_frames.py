@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from model import _bspline
 from model._stages import materialise
@@ -49,13 +49,14 @@ def _cross(a: Components, b: Components) -> Components:
 def _combine(weights: Float[Array, "n c"], points: Float[Array, "*guides c 3"]) -> Components:
     """`weights @ points` per component, `(*guides, n)`, as a sum of `c` terms (c is small)."""
     c = points.shape[-2]
-    return tuple(
+    x, y, z = (
         sum(
             (weights[:, k] * points[..., k, i, None] for k in range(1, c)),
             weights[:, 0] * points[..., 0, i, None],
         )
         for i in range(3)
     )
+    return x, y, z
 
 
 def _normalised(v: Components, fallback: Components, floor=_TINY) -> Components:
@@ -65,9 +66,10 @@ def _normalised(v: Components, fallback: Components, floor=_TINY) -> Components:
     ok = norm2 > floor
     # Double `where`: the unused branch never sees a zero norm, so its gradient is finite.
     inverse = jax.lax.rsqrt(jnp.where(ok, norm2, 1.0))
-    return tuple(
+    x, y, z = (
         jnp.where(ok, jnp.where(ok, x, 1.0) * inverse, f) for x, f in zip(v, fallback, strict=True)
     )
+    return x, y, z
 
 
 def _perpendicular(v: Components) -> Components:
@@ -84,7 +86,7 @@ def _perpendicular(v: Components) -> Components:
         -along * v[1],
         jnp.where(near_z, 0.0, 1.0) - along * v[2],
     )
-    return tuple(x * inverse for x in w)
+    return w[0] * inverse, w[1] * inverse, w[2] * inverse
 
 
 def _stack(v: Components) -> Float[Array, "*n 3"]:
@@ -94,13 +96,13 @@ def _stack(v: Components) -> Float[Array, "*n 3"]:
 def _orthogonal_part(v: Components, unit: Components) -> Components:
     """`v` less its component along `unit` (Gram–Schmidt)."""
     along = _dot(v, unit)
-    return tuple(x - along * y for x, y in zip(v, unit, strict=True))
+    return v[0] - along * unit[0], v[1] - along * unit[1], v[2] - along * unit[2]
 
 
 def guide_frames(
     control_points: Float[Array, "*guides c 3"],
     sub_axes: Float[Array, "c 3"],
-    t: Float[Array, " n"],
+    t: Float[ArrayLike, " n"],
     tangent_fallback: Float[Array, "n 3"] | None = None,
 ):
     """Centre `M(t)` and frame `(e_x, e_y, e_z)` at each `t` of a guide (eqs 2.1–2.2).
@@ -121,7 +123,11 @@ def guide_frames(
     derivative = jnp.asarray(_bspline.basis_derivative(t, c), dtype)
     if tangent_fallback is None:
         chord = _components(control_points[..., -1:, :] - control_points[..., :1, :])
-        down = tuple(jnp.full_like(chord[0], x) for x in (0.0, -1.0, 0.0))
+        down = (
+            jnp.full_like(chord[0], 0.0),
+            jnp.full_like(chord[0], -1.0),
+            jnp.full_like(chord[0], 0.0),
+        )
         fallback = _normalised(chord, down)  # (*guides, 1): broadcasts along t
     else:
         fallback = _components(tangent_fallback)

@@ -118,7 +118,7 @@ class SilhouetteSettings(eqx.Module):
             raise ValueError(
                 f"SilhouetteSettings.union must be 'product' or 'nearest', got {self.union!r}"
             )
-        if not isinstance(self.sigma, jax.core.Tracer) and not bool(self.sigma > 0):
+        if not isinstance(self.sigma, jax.core.Tracer) and not bool(self.sigma > 0):  # pyright: ignore[reportAttributeAccessIssue]
             raise ValueError(f"SilhouetteSettings.sigma must be > 0, got {float(self.sigma)!r}")
 
     @property
@@ -278,7 +278,7 @@ def _geometry(tri, px, py, contour=None):
             )
     c0, c1, c2 = signs
     inside = ((c0 > 0) & (c1 > 0) & (c2 > 0)) | ((c0 < 0) & (c1 < 0) & (c2 < 0))
-    d2, edge, t, qx, qy = best
+    d2, edge, t, qx, qy = best  # pyright: ignore[reportGeneralTypeIssues]  (set by e = 0)
     if contour is not None:
         d2 = jnp.where(inside, jnp.where(jnp.isfinite(d2_contour), d2_contour, FAR), d2)
     return d2, inside, edge, t, qx, qy

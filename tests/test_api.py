@@ -212,3 +212,11 @@ def test_fit_frames_refuses_bad_arguments_before_any_work():
     for kwargs, message in cases:
         with pytest.raises(fit.HairfitError, match=re.escape(message)):
             fit.fit_frames([frame], **kwargs)
+
+
+def test_paths_to_the_shipped_data_exist():
+    """Modules that read the shipped samples find them from where they now live."""
+    from fit.bench import fitting, raster
+    from fit.demo import DATA
+
+    assert raster.CONFIG.is_file() and fitting.DATA.is_dir() and DATA.is_dir()

@@ -37,7 +37,7 @@ from fit.solving.sequence import fit_sequence
 from fit.solving.settings import DEFAULT_STAGES, SolveSettings
 from fit.solving.solve import fit_guess
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = Path(__file__).resolve().parents[2] / "data"
 FRAMES = (1, 2, 4, 5, 7, 8)
 """Synthetic frames timed (q = 2 and 3); the IoU figures are over all 24."""
 RECOVERY_CONFIGURATIONS = 20

@@ -40,7 +40,8 @@ def _keyframe_file():
 
 
 def bench_preview() -> dict:
-    from fit.rendering.toon import Mesh, PixelCamera, ToonRenderer
+    from fit.io.keyframes import Camera
+    from fit.rendering.toon import Mesh, ToonRenderer
     from model import build_mesh, mesh_faces, vertex_normals
 
     keyframes = _keyframe_file()
@@ -49,7 +50,7 @@ def bench_preview() -> dict:
     shape = bundle.shape()
     pose = bundle.keyframes[0].pose()
     faces = mesh_faces(topology)
-    camera = PixelCamera.from_any(keyframes.camera)
+    camera = Camera.from_any(keyframes.camera)
     camera = camera.scaled(SIZE / max(camera.image_size))
 
     @jax.jit

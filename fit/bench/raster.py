@@ -20,7 +20,7 @@ import numpy as np
 
 from fit.bench.timing import median_seconds
 
-CONFIG = Path(__file__).resolve().parent.parent / "data" / "thesis" / "fig3_1c1_q3.json"
+CONFIG = Path(__file__).resolve().parents[2] / "data" / "thesis" / "fig3_1c1_q3.json"
 SIGMA = 1.0  # px²: the sharp end of a fit, where most iterations are spent
 SIGMA_BLURRY = 16.0  # px²: an early stage, reported alongside
 

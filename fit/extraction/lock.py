@@ -73,6 +73,7 @@ from fit.extraction.regions import (
     _regions,
 )
 from fit.extraction.target import Target, target_from_mask
+from fit.io.masks import read_mask
 
 BOUNDARY_BIAS_PX = 0.1
 """How far outside the centre of its outline stroke the extraction puts a lock's boundary,
@@ -391,7 +392,7 @@ def extract_lock(
     image: Frame | np.ndarray | str | os.PathLike,
     seed: tuple[float, float] | None = None,
     color: tuple[int, int, int] | str | None = None,
-    mask: np.ndarray | None = None,
+    mask: np.ndarray | str | os.PathLike | None = None,
     root: tuple[float, float] | None = None,
 ) -> Target:
     """Take one lock out of a drawn frame, as a person would see it.
@@ -402,7 +403,8 @@ def extract_lock(
         seed: ``(x, y)`` pixel inside the lock.
         color: the lock's fill colour ``(r, g, b)`` or ``"#rrggbb"``: the lock is the region
             around the largest patch of (near) that colour.
-        mask: ``(H, W)`` bool, a mask the user painted: used as the lock's mask as it is.
+        mask: a mask the user painted, ``(H, W)`` bool or an image file (`fit.io.masks.read_mask`):
+            used as the lock's mask as it is.
         root: ``(x, y)`` where the lock meets the head, if known; else it is estimated.
 
     Exactly one of `seed`, `color`, `mask` is given.
@@ -417,7 +419,7 @@ def extract_lock(
     if sum(given) != 1:
         raise ValueError("extract_lock takes exactly one of seed=, color=, mask=")
     if mask is not None:
-        mask = np.asarray(mask)
+        mask = np.asarray(mask) if isinstance(mask, np.ndarray) else read_mask(mask)
         if mask.shape != (h, w):
             raise HairfitError(
                 f"{name}: the mask is {mask.shape[1]}x{mask.shape[0]} pixels, the frame {w}x{h}"

@@ -17,8 +17,6 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
-
-
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write `data` to `path` through a temporary file in the same folder and a rename."""
     path = Path(path)

@@ -17,6 +17,7 @@ import functools
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -50,11 +51,31 @@ def schema() -> dict:
 
 @dataclass(frozen=True)
 class Camera:
-    """The file's camera: `type`, `image_size` (width, height) and the 3×4 pixel `matrix`."""
+    """The keyframe file's camera; the preview, the export and the fit all view through it.
+
+    Attributes:
+        type: `"orthographic"` or `"perspective"`.
+        image_size: `(W, H)` in pixels.
+        matrix: `(3, 4)` float, homogeneous world point → pixel (see the module docstring).
+    """
 
     type: str
     image_size: tuple[int, int]
-    matrix: np.ndarray  # (3, 4) float64
+    matrix: np.ndarray
+
+    def __post_init__(self):
+        if self.type not in ("orthographic", "perspective"):
+            raise ValueError(
+                f"camera type must be 'orthographic' or 'perspective', got {self.type!r}"
+            )
+        w, h = (int(v) for v in self.image_size)
+        if w < 1 or h < 1:
+            raise ValueError(f"camera image_size must be positive, got {self.image_size!r}")
+        m = np.asarray(self.matrix, dtype=np.float64)
+        if m.shape != (3, 4) or not np.all(np.isfinite(m)):
+            raise ValueError(f"camera matrix must be a finite 3×4 array, got shape {m.shape}")
+        object.__setattr__(self, "image_size", (w, h))
+        object.__setattr__(self, "matrix", m)
 
     @classmethod
     def orthographic(
@@ -65,12 +86,54 @@ class Camera:
         matrix = np.array([[scale, 0, 0, ox], [0, -scale, 0, oy], [0, 0, -1, 0]], np.float64)
         return cls("orthographic", (int(image_size[0]), int(image_size[1])), matrix)
 
+    @classmethod
+    def from_any(cls, camera) -> Camera:
+        """A `Camera` from anything with `.type`, `.image_size` and `.matrix`."""
+        if isinstance(camera, cls):
+            return camera
+        return cls(camera.type, tuple(camera.image_size), np.asarray(camera.matrix))
+
+    def scaled(self, factor: float) -> Camera:
+        """The same view at `factor` times the resolution (pixel rows of the matrix scaled)."""
+        m = self.matrix.copy()
+        m[:2] *= factor  # for perspective too: px = row0·X / row2·X scales with row 0
+        w, h = self.image_size
+        return Camera(self.type, (max(1, round(w * factor)), max(1, round(h * factor))), m)
+
+    def orbited(self, angle: float, pivot: Sequence[float]) -> Camera:
+        """The camera turned by `angle` radians about the world's y axis through `pivot`.
+
+        Turning the camera by `angle` is turning the world by `-angle` in front of it.
+        """
+        c, s = np.cos(-angle), np.sin(-angle)
+        rotate = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
+        to_pivot = np.eye(4)
+        to_pivot[:3, 3] = -np.asarray(pivot, dtype=np.float64)
+        back = np.eye(4)
+        back[:3, 3] = np.asarray(pivot, dtype=np.float64)
+        return Camera(self.type, self.image_size, self.matrix @ back @ rotate @ to_pivot)
+
+    def depths(self, points: np.ndarray) -> np.ndarray:
+        """`matrix[2] · X` for world points `(n, 3)`: the depth (orthographic) or `w`
+        (perspective)."""
+        return points @ self.matrix[2, :3] + self.matrix[2, 3]
+
     def project(self, points: np.ndarray) -> np.ndarray:
-        """Pixels `(N, 2)` of world points `(N, 3)` (NumPy; the model has a JAX twin)."""
-        homogeneous = np.concatenate([points, np.ones((len(points), 1))], axis=1) @ self.matrix.T
+        """Pixel coordinates `(n, 2)` of world points `(n, 3)`."""
+        h = points @ self.matrix[:, :3].T + self.matrix[:, 3]
         if self.type == "perspective":
-            return homogeneous[:, :2] / homogeneous[:, 2:3]
-        return homogeneous[:, :2]
+            return h[:, :2] / h[:, 2:3]
+        return h[:, :2]
+
+    def axes(self) -> np.ndarray:
+        """World directions `(3, 3)` of the image's right, up and towards-the-viewer axes."""
+        m = self.matrix[:, :3]
+        forward = m[2] / np.linalg.norm(m[2])
+        right = m[0] - (m[0] @ forward) * forward
+        right /= np.linalg.norm(right)
+        down = m[1] - (m[1] @ forward) * forward - (m[1] @ right) * right
+        down /= np.linalg.norm(down)
+        return np.stack([right, -down, -forward])
 
 
 @dataclass(frozen=True)

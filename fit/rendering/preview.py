@@ -24,7 +24,8 @@ import numpy as np
 from fit.errors import HairfitError
 from fit.extras import require
 from fit.io.atomic import atomic_write_bytes
-from fit.rendering.toon import Mesh, PixelCamera, ToonRenderer, ToonStyle, area_weighted_normals
+from fit.io.keyframes import Camera
+from fit.rendering.toon import Mesh, ToonRenderer, ToonStyle, area_weighted_normals
 
 MODES = ("toon", "silhouette", "overlay")
 TURNTABLE_SECONDS = 2.0
@@ -55,9 +56,9 @@ def keyframe_meshes(keyframes, frame: float) -> list[Mesh]:
     return out
 
 
-def output_camera(keyframes, size: int | None) -> PixelCamera:
+def output_camera(keyframes, size: int | None) -> Camera:
     """The file's camera, scaled so that the image's longer side is `size` pixels (if given)."""
-    camera = PixelCamera.from_any(keyframes.camera)
+    camera = Camera.from_any(keyframes.camera)
     if size is None:
         return camera
     if size < 1:
@@ -335,7 +336,7 @@ def preview(
             "size": list(camera.image_size),
         }
 
-    camera = PixelCamera.from_any(keyframes.camera)
+    camera = Camera.from_any(keyframes.camera)
     keys = keyframes.frames
     if mode == "silhouette":
         out = Path(out) if out is not None else Path(f"{stem}_silhouette")
@@ -382,10 +383,6 @@ def preview(
 
 
 __all__ = [
-    "Mesh",
-    "PixelCamera",
-    "ToonRenderer",
-    "ToonStyle",
     "animation_frames",
     "draw_contour",
     "keyframe_meshes",

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fit.errors import HairfitError
+from fit.io.keyframes import Camera
 
 _INSTALL_HINT = (
     "install libEGL and Mesa's OpenGL drivers (Debian/Ubuntu: apt-get install libegl1 "
@@ -38,85 +39,7 @@ _INSTALL_HINT = (
 )
 
 
-@dataclass(frozen=True)
-class PixelCamera:
-    """A camera as the keyframe file stores it.
-
-    Attributes:
-        type: `"orthographic"` or `"perspective"`.
-        image_size: `(W, H)` in pixels.
-        matrix: `(3, 4)` float, homogeneous world point → pixel (see the module docstring).
-    """
-
-    type: str
-    image_size: tuple[int, int]
-    matrix: np.ndarray
-
-    def __post_init__(self):
-        if self.type not in ("orthographic", "perspective"):
-            raise ValueError(
-                f"camera type must be 'orthographic' or 'perspective', got {self.type!r}"
-            )
-        w, h = (int(v) for v in self.image_size)
-        if w < 1 or h < 1:
-            raise ValueError(f"camera image_size must be positive, got {self.image_size!r}")
-        m = np.asarray(self.matrix, dtype=np.float64)
-        if m.shape != (3, 4) or not np.all(np.isfinite(m)):
-            raise ValueError(f"camera matrix must be a finite 3×4 array, got shape {m.shape}")
-        object.__setattr__(self, "image_size", (w, h))
-        object.__setattr__(self, "matrix", m)
-
-    @classmethod
-    def from_any(cls, camera) -> PixelCamera:
-        """A `PixelCamera` from anything with `.type`, `.image_size` and `.matrix`."""
-        if isinstance(camera, cls):
-            return camera
-        return cls(camera.type, tuple(camera.image_size), np.asarray(camera.matrix))
-
-    def scaled(self, factor: float) -> PixelCamera:
-        """The same view at `factor` times the resolution (pixel rows of the matrix scaled)."""
-        m = self.matrix.copy()
-        m[:2] *= factor  # for perspective too: px = row0·X / row2·X scales with row 0
-        w, h = self.image_size
-        return PixelCamera(self.type, (max(1, round(w * factor)), max(1, round(h * factor))), m)
-
-    def orbited(self, angle: float, pivot: Sequence[float]) -> PixelCamera:
-        """The camera turned by `angle` radians about the world's y axis through `pivot`.
-
-        Turning the camera by `angle` is turning the world by `-angle` in front of it.
-        """
-        c, s = np.cos(-angle), np.sin(-angle)
-        rotate = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
-        to_pivot = np.eye(4)
-        to_pivot[:3, 3] = -np.asarray(pivot, dtype=np.float64)
-        back = np.eye(4)
-        back[:3, 3] = np.asarray(pivot, dtype=np.float64)
-        return PixelCamera(self.type, self.image_size, self.matrix @ back @ rotate @ to_pivot)
-
-    def depths(self, points: np.ndarray) -> np.ndarray:
-        """`matrix[2] · X` for world points `(n, 3)`: the depth (orthographic) or `w`
-        (perspective)."""
-        return points @ self.matrix[2, :3] + self.matrix[2, 3]
-
-    def project(self, points: np.ndarray) -> np.ndarray:
-        """Pixel coordinates `(n, 2)` of world points `(n, 3)`."""
-        h = points @ self.matrix[:, :3].T + self.matrix[:, 3]
-        if self.type == "perspective":
-            return h[:, :2] / h[:, 2:3]
-        return h[:, :2]
-
-    def axes(self) -> np.ndarray:
-        """World directions `(3, 3)` of the image's right, up and towards-the-viewer axes."""
-        m = self.matrix[:, :3]
-        forward = m[2] / np.linalg.norm(m[2])
-        right = m[0] - (m[0] @ forward) * forward
-        right /= np.linalg.norm(right)
-        down = m[1] - (m[1] @ forward) * forward - (m[1] @ right) * right
-        down /= np.linalg.norm(down)
-        return np.stack([right, -down, -forward])
-
-
-def clip_matrix(camera: PixelCamera, depth_range: tuple[float, float]) -> np.ndarray:
+def clip_matrix(camera: Camera, depth_range: tuple[float, float]) -> np.ndarray:
     """The `(4, 4)` world → GL clip matrix that reproduces `camera`'s pixels.
 
     NDC `x = 2 px / W − 1` and `y = 2 py / H − 1` (image rows grow with NDC y, so that GL's
@@ -415,7 +338,7 @@ class ToonRenderer:
         return target
 
     @staticmethod
-    def _depth_range(meshes: Sequence[Mesh], camera: PixelCamera) -> tuple[float, float]:
+    def _depth_range(meshes: Sequence[Mesh], camera: Camera) -> tuple[float, float]:
         d = np.concatenate(
             [camera.depths(np.asarray(m.vertices, dtype=np.float64)) for m in meshes]
         )
@@ -431,14 +354,14 @@ class ToonRenderer:
         return lo - 0.05 * span, hi + 0.05 * span
 
     def _prepare(self, meshes, camera):
-        camera = PixelCamera.from_any(camera)
+        camera = Camera.from_any(camera)
         meshes = [m if isinstance(m, Mesh) else Mesh(*m) for m in meshes]
         if not meshes:
             raise ValueError("nothing to render: no meshes")
         if camera.type == "perspective":
             d = np.concatenate([camera.depths(np.asarray(m.vertices, np.float64)) for m in meshes])
             if np.median(d) < 0:  # P and −P give the same pixels; GL needs w > 0 in front
-                camera = PixelCamera(camera.type, camera.image_size, -camera.matrix)
+                camera = Camera(camera.type, camera.image_size, -camera.matrix)
         clip = clip_matrix(camera, self._depth_range(meshes, camera))
         return meshes, camera, clip.T.astype("f4").tobytes()
 
@@ -449,7 +372,7 @@ class ToonRenderer:
 
         Args:
             meshes: `Mesh` records (or `(vertices, faces[, normals])` tuples).
-            camera: a `PixelCamera` or anything with `.type`, `.image_size`, `.matrix`.
+            camera: a `Camera` or anything with `.type`, `.image_size`, `.matrix`.
             msaa: samples per pixel for this call (default: the renderer's).
 
         Returns:

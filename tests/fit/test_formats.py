@@ -88,7 +88,12 @@ T = ["bundles", 0, "topology"]
         ),
         (K + ["beta"], float("inf"), "bundles.0.keyframes.0.beta", "finite number"),
         (["fps"], 0, "fps", "less than or equal to the minimum of 0"),
-        (["camera", "type"], "fisheye", "camera.type", "is not one of ['orthographic', 'perspective']"),
+        (
+            ["camera", "type"],
+            "fisheye",
+            "camera.type",
+            "is not one of ['orthographic', 'perspective']",
+        ),
     ],
 )
 def test_invalid_files_refused_with_path_and_reason(path, value, where, reason):

@@ -31,7 +31,6 @@ from fit.rendering.preview import (
 )
 from fit.rendering.toon import (
     Mesh,
-    PixelCamera,
     ToonRenderer,
     ToonStyle,
     clip_matrix,
@@ -54,7 +53,7 @@ def renderer():
 def _ortho(size=(32, 24), scale=10.0, origin=(0.0, 20.0)):
     """Orthographic camera: world (x, y) → pixel (origin_x + s x, origin_y − s y)."""
     m = np.array([[scale, 0, 0, origin[0]], [0, -scale, 0, origin[1]], [0, 0, -1, 0]])
-    return PixelCamera("orthographic", size, m)
+    return Camera("orthographic", size, m)
 
 
 def _quad(x0, x1, y0, y1, z=0.0):
@@ -135,7 +134,7 @@ def test_coverage_matches_naive_reference(renderer, kind):
         # Pinhole 5 units in front of the origin looking down −z: w = 5 − z > 0.
         k = np.array([[90.0, 0, 20.0], [0, -90.0, 15.0], [0, 0, 1.0]])
         rt = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 5.0]])
-        camera = PixelCamera("perspective", (40, 30), k @ rt)
+        camera = Camera("perspective", (40, 30), k @ rt)
     inside, near = _inside_triangles(camera.project(v.astype(np.float64)), f, (40, 30))
     mask = renderer.silhouette([Mesh(v, f)], camera)
     assert inside.sum() > 50
@@ -145,7 +144,7 @@ def test_coverage_matches_naive_reference(renderer, kind):
 def test_perspective_matrix_reproduces_pixels():
     k = np.array([[300.0, 0, 128.0], [0, -300.0, 96.0], [0, 0, 1.0]])
     rt = np.array([[1.0, 0, 0, 0.1], [0, 1, 0, -0.2], [0, 0, -1, 4.0]])
-    camera = PixelCamera("perspective", (256, 192), k @ rt)
+    camera = Camera("perspective", (256, 192), k @ rt)
     points = np.random.default_rng(0).uniform(-1, 1, (20, 3))
     clip = clip_matrix(camera, (2.0, 6.0)) @ np.concatenate([points, np.ones((20, 1))], 1).T
     ndc = clip[:3] / clip[3]
@@ -159,7 +158,7 @@ def test_silhouette_of_thesis_configuration_is_exact(renderer):
     kf = load_keyframes(Q3)
     meshes = keyframe_meshes(kf, 0.0)
     mask = renderer.silhouette(meshes, kf.camera)
-    px = PixelCamera.from_any(kf.camera).project(meshes[0].vertices.astype(np.float64))
+    px = Camera.from_any(kf.camera).project(meshes[0].vertices.astype(np.float64))
     inside, near = _inside_triangles(px, meshes[0].faces, (256, 256), tol=0.02)
     assert inside.sum() > 3000
     np.testing.assert_array_equal(mask[~near], inside[~near])
@@ -237,9 +236,7 @@ def _two_keyframes(tmp_path, size=(64, 64)):
         Keyframe(0.0, guide, sub, 1.0, np.array([0.4, 0.3, 0.3]), 0.0, np.zeros((3, 4, 3))),
         Keyframe(5.0, guide, sub, 0.5, np.array([0.6, 0.2, 0.2]), 0.5, np.zeros((3, 4, 3))),
     ]
-    bundle = Bundle(
-        "lock", Topology.for_taper(0.0, 0.6, children=3), 0.12, 0.06, 0.0, 0.6, keys
-    )
+    bundle = Bundle("lock", Topology.for_taper(0.0, 0.6, children=3), 0.12, 0.06, 0.0, 0.6, keys)
     camera = Camera.orthographic(0.625 * size[0], (0.5 * size[0], 0.1875 * size[1]), size)
     path = tmp_path / "two.json"
     save_keyframes(path, KeyframeFile(24.0, camera, [bundle]))
