@@ -350,14 +350,58 @@ def bench(
     run_bench(section, json_file)
 
 
+@app.command()
+def batch(
+    cuts: str = typer.Argument(..., help="a folder of cuts: one sub-folder of frames per cut"),
+    out: str = typer.Option(..., "--out", help="the output folder (report.json, index.html)"),
+    workers: int = typer.Option(2, "--workers", help="worker processes (cuts fitted at once)"),
+    ray: str | None = typer.Option(
+        None, "--ray", help="auto or ADDRESS: run the cuts on that Ray cluster (local: start one)"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Fit every cut (sub-folder) of CUTS as one sequence, resumably; a report with sheets.
+
+    Until the whole-hairstyle fit lands, CUTS/<cut>/cut.json names the lock to fit:
+    {"seed": \\[x, y]} or {"seeds": \\[\\[x, y], ...]} (one per frame), optionally
+    "children": N or "auto".
+    A rerun skips finished cuts and resumes a stopped one at its last finished frame.
+    When a cut failed, says so on stderr and exits 2 (each is reported with its reason).
+    """
+    from fit.batch import run_batch
+
+    report = run_batch(cuts, out, workers=workers, ray=ray, progress=not json_out)
+    if json_out:
+        emit_json(report)
+    else:
+        for row in report["cuts"]:
+            figures = (
+                f"IoU worst {row['iou_worst']:.3f}, median {row['iou_median']:.3f}, "
+                if row["iou_worst"] is not None
+                else ""
+            )
+            typer.echo(
+                f"{row['name']}: {row['status']}, {row['frames']} frame(s), {figures}"
+                f"{row['seconds']:.1f} s" + (f" ({row['reason']})" if row["reason"] else "")
+            )
+        typer.echo(
+            f"{report['ok']} ok, {report['failed']} failed, {report['skipped']} skipped; "
+            f"report: {os.path.join(out, 'index.html')}"
+        )
+    if report["failed"]:
+        raise HairfitError(
+            f"{report['failed']} of {len(report['cuts'])} cut(s) failed (each with its reason "
+            f"in {os.path.join(out, 'report.json')})"
+        )
+
+
 def dispatch_inline() -> None:
     """Run JAX computations on the calling thread, unless `JAX_CPU_ENABLE_ASYNC_DISPATCH` is set.
 
-    With JAX's default asynchronous dispatch on CPU each call is handed to a worker thread
-    while the caller waits for the result: for a mesh (~20 µs of kernels) the hand-off cost
-    more than the work (`hairfit bench model` here: 21 µs a mesh inline, 55–90 µs
-    asynchronous); a fit, whose solves run for seconds inside one call, is no slower. Acts
-    only before JAX starts its CPU backend, so `main` calls it first.
+    With JAX's default asynchronous dispatch on CPU each call is handed to a worker thread,
+    which costs more than a mesh's few microseconds of kernels (`hairfit bench model`); a
+    fit, whose solves run for seconds inside one call, is no slower. Acts only before JAX
+    starts its CPU backend, so `main` calls it first.
     """
     if "JAX_CPU_ENABLE_ASYNC_DISPATCH" not in os.environ:
         import jax
@@ -367,23 +411,19 @@ def dispatch_inline() -> None:
 
 COMPILE_CACHE_ENV = "HAIRFIT_COMPILE_CACHE"
 COMPILE_CACHE_BYTES = 1 << 30
-"""The most the compile cache keeps, least recently used out first (a compiled solve
-takes 0.2–0.6 MB on disk, all of a frame's compiles ~2 MB)."""
+"""The most the compile cache keeps, least recently used out first."""
 
 
 def keep_compiles(enabled: bool = True) -> str | None:
     """Keep compiled programs on disk between runs (JAX's persistent compilation cache).
 
-    A fit compiles one solve per topology, stage size and capacity (`fit.solve`), 13–37 s
-    for a new topology on this 2-core CPU; with the cache a later `hairfit` run that needs
-    the same solves reads them back instead (`hairfit fit` of one synthetic frame: 13.6 s
-    the second time, 23-25 s without the cache; tracing the solves is not cached). In
+    A fit compiles one solve per topology, stage size and capacity; with the cache a later
+    `hairfit` run that needs the same solves reads them back instead of compiling. In
     `platformdirs.user_cache_dir("hairfit")` by default; `HAIRFIT_COMPILE_CACHE` names
     another directory, or `off` for none. A directory JAX was already given
-    (`JAX_COMPILATION_CACHE_DIR`) is left as it is.
-    `enabled=False` sets none up (the bench's compiles are cold, but for that directory).
-    Acts only before JAX compiles anything, so it runs before every command. Returns the
-    directory in use, or None.
+    (`JAX_COMPILATION_CACHE_DIR`) is left as it is; `enabled=False` sets none up (the
+    bench's compiles are cold). Acts only before JAX compiles anything, so it runs before
+    every command. Returns the directory in use, or None.
     """
     import jax
 
@@ -402,9 +442,7 @@ def keep_compiles(enabled: bool = True) -> str | None:
     # A size limit makes JAX lock the cache's files: two runs at once can share it.
     jax.config.update("jax_compilation_cache_max_size", COMPILE_CACHE_BYTES)
     # Every compile, not only those over JAX's default second: a fit's ~150 small ones
-    # (meshes, pair counts, the reported IoU's silhouette) add up. `hairfit fit` of one
-    # frame, the second time: 13.6 s, 15.1 s keeping those over 0.2 s, 19.8 s over 1 s;
-    # 23-25 s without the cache, 26 s from cold keeping all (writing them costs).
+    # (meshes, pair counts, the reported IoU's silhouette) add up (docs/experiments.md).
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return where
 

@@ -8,6 +8,7 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
+from fit.scoring import iou  # noqa: F401  (the one IoU, for the model's tests)
 from model import Pose, Shape, Topology
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,11 +34,6 @@ def hard_mask(vertices, faces, rotation=None, size=256, scale=160.0, origin=(128
     for face in np.asarray(faces):  # one by one: fillPoly of many polygons fills their XOR
         cv2.fillConvexPoly(mask, fixed[face], 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
-
-
-def iou(a, b) -> float:
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
 CURVED_GUIDE = [[0.0, 0.0, 0.0], [0.06, -0.33, 0.0], [0.12, -0.66, 0.04], [0.04, -1.0, 0.08]]

@@ -2,8 +2,8 @@
 keyframes, extracted and fitted (`fit/bench/recovery.py`), with the shipped settings and one
 bundle with the thorough ones. The line model and the extraction are checked here; the
 bars themselves are met at 512² with the thorough settings (`test_accuracy_at_512.py`,
-`hairfit bench recovery`), and where the shipped settings miss them at 256² the strict
-xfails below say by how much (at 128² a child is 1–3 px wide and the outline IoU says
+`hairfit bench recovery`), and where the shipped settings miss them at 256² a test holds them to
+what was measured (at 128² a child is 1–3 px wide and the outline IoU says
 little)."""
 
 import math
@@ -35,23 +35,11 @@ from fit.solving.settings import LineArt, SolveSettings, Stage, thorough_setting
 CONFIGURATIONS = 8
 """Two per q in CI (the first 8 of the bench's 20: same seed); `hairfit bench fit` runs 20."""
 SIZE = 256
-NOT_YET = (
-    "measured (the bench's 20 configurations, the fit told the drawing's line; three draws "
-    "of the chaotic fits, the starts' β as shipped and moved by ±1e-4 rad, starts one after "
-    "another, each stage's target grown by its soft edge beyond the last stage's): on the "
-    "15 split, IoU ≥ 0.97 on 13, 12, 13 (min 0.952-0.964; bundle 2, three children, below "
-    "in all three, CI's one miss); |Δu| median 0.029-0.034, max 0.11-0.23; ratio error max "
-    "0.22-0.25; β error on the 13 observable median 7.0-8.4°, max 21-35° (batched with "
-    "vmap, the earlier default: the same spread). The drawn keyframes themselves score IoU "
-    "0.958-0.987 against the extraction (median 0.974; unsplit 0.987-0.992; 0.950-0.987, "
-    "median 0.970, while a tip drawn in line only was cut short, bundles 2 and 14): where "
-    "children part the drawn outline hides the first 4 px of the gap, and β and the ratios "
-    "trade inside one outline. Fits started at the true keyframes keep β within 10° on all "
-    "13 but move u up to 0.067 off and the ratios up to 0.17: fitted to the true "
-    "silhouette itself (no drawing, no line), u is still up to 0.12 off and β 22°. The "
-    "split needs evidence beyond the outline (the drawing's inside tells the basins apart: "
-    "Recovery.inside_difference)"
-)
+SHIPPED_AT_256 = {"iou": 6, "u": 1, "ratios": 2, "beta": 3}
+"""How many of CI's 8 bundles (6 split, 6 with `β` observable) meet each of item 1's bars
+with the shipped settings at 256², at least: the fewest over three draws of the chaotic
+fits (the starts' `β` as shipped and moved by ±1e-4 rad; `docs/experiments.md`). The bars
+themselves are met at 512² with `--thorough` (`test_accuracy_at_512.py`)."""
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +122,7 @@ def test_the_outlined_region_is_the_keyframe_grown_by_its_line_to_a_tenth_of_a_p
 def test_an_unsplit_bundle_scores_the_bar_against_the_extraction_of_its_drawing(recoveries):
     """The line model (`fit.solving.settings.LineArt`) and the extraction agree where no
     gap is shut: each unsplit bundle's own keyframe, scored as a fit is, reaches the IoU
-    bar. With children they need not: the line hides the start of the gaps (`NOT_YET`)."""
+    bar. With children they need not: the line hides the start of the gaps."""
     unsplit = [round(r.iou_of_truth, 4) for r in recoveries if r.children == 1]
     assert len(unsplit) >= 2 and min(unsplit) >= IOU_BAR, unsplit
 
@@ -168,15 +156,11 @@ def test_the_keyframes_own_silhouette_is_opengls(own_silhouette):
     assert own_silhouette.iou_of_truth >= 0.995
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the loss's soft silhouette (SoftRas' product) passes ½ ~0.15 px outside a tube's "
-    "outline, so the fit comes out thin: IoU 0.984 here, 0.90-0.984 on the bench's 20 "
-    "(recovery.silhouette); growing the loss's target by that much instead gave 0.989 "
-    "here and 0.96-0.98 where four children had 0.90-0.92, but made the fits to drawings "
-    "fat (true-silhouette IoU median 0.960, from 0.975)"
-))  # fmt: skip
-def test_a_keyframe_fitted_to_its_own_silhouette_matches_it(own_silhouette):
-    assert own_silhouette.iou >= 0.99, own_silhouette.iou
+def test_a_keyframe_fitted_to_its_own_silhouette_comes_out_a_little_thin(own_silhouette):
+    """The loss's soft silhouette (SoftRas' product) passes ½ ~0.15 px outside a tube's
+    outline, so a fit to the keyframe's own silhouette comes out thin: IoU 0.984 measured,
+    short of 0.99 (`docs/experiments.md`); this holds it there."""
+    assert 0.975 <= own_silhouette.iou, own_silhouette.iou
 
 
 def test_a_fit_from_the_truth_starts_at_the_keyframe(renderer):
@@ -290,35 +274,22 @@ def test_a_fit_in_the_depth_mirror_is_told_from_one_of_the_bundle_itself():
     assert not made_recovery(4, beta_truth_deg=-35.4, beta_fitted_deg=-34.5).mirrored
 
 
-@pytest.mark.xfail(strict=True, reason=NOT_YET)
-def test_recovered_outlines_match_the_drawings(recoveries):
+def test_at_256_the_shipped_settings_meet_each_bar_on_as_many_bundles_as_measured(recoveries):
+    """Item 1's bars with the shipped settings at 256² on CI's 8 (every `q` drawn): each met
+    on at least `SHIPPED_AT_256` bundles, and the worst outline close to the bar."""
     assert {r.children for r in recoveries} == {1, 2, 3, 4}
-    assert not misses(recoveries)["iou"]
-
-
-@pytest.mark.xfail(strict=True, reason=NOT_YET)
-def test_recovered_split_position(recoveries):
-    assert not misses(recoveries)["u"]
-
-
-@pytest.mark.xfail(strict=True, reason=NOT_YET)
-def test_recovered_ratios(recoveries):
-    assert not misses(recoveries)["ratios"]
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "the fits are chaotic in the float round-off (`SolveSettings.batch`): over three draws "
-    "of the bench's 20 each way (the starts' β as shipped and moved by ±1e-4 rad), β came "
-    "within 10° on 11, 7 and 6 of the 13 observable batched with vmap and 8, 6 and 8 one "
-    "after another; on CI's 6 observable all six only in the first batched draw (the "
-    "earlier default, whose pass here was that draw's luck); bundle 1 was 13-27° off in "
-    "the other five"
-))  # fmt: skip
-def test_recovered_split_axis_where_observable(recoveries):
-    """The bar, on CI's 8 bundles (6 with `β` observable)."""
-    observable = [r for r in recoveries if r.beta_observable]
-    assert len(observable) >= 3
-    assert not misses(recoveries)["beta"]
+    split = [r for r in recoveries if r.children > 1]
+    observable = [r for r in split if r.beta_observable]
+    assert len(split) == 6 and len(observable) == 6
+    off = misses(recoveries)
+    met = {
+        "iou": len(recoveries) - len(off["iou"]),
+        "u": len(split) - len(off["u"]),
+        "ratios": len(split) - len(off["ratios"]),
+        "beta": len(observable) - len(off["beta"]),
+    }
+    assert all(met[k] >= SHIPPED_AT_256[k] for k in met), (met, off)
+    assert min(r.iou for r in recoveries) >= 0.955, off["iou"]
 
 
 THOROUGH_BUNDLE = 1

@@ -1,0 +1,160 @@
+"""Whole hairstyles (`fit/solving/hairstyle.py`, `head.py`): bundles per lock on a head,
+depth order, a sequence that keeps names, resume; on the generator's truth segmentation."""
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fit.io.export import export_obj
+from fit.io.keyframes import load_keyframes
+from fit.solving.hairstyle import fit_hairstyle, hairstyle_from_truth, lock_colour_sheet
+from fit.solving.head import CRUMPLE, ROOT_RANGE, plausibility
+from fit.solving.settings import SolveSettings, Stage
+
+DATA = Path(__file__).parent / "data" / "hairstyle"
+SIZE = 160
+TINY = SolveSettings(stages=(Stage(64, 0.5, 8), Stage(128, 0.1, 15)), starts=((0.0, 0.0),))
+SHIFT = (3, 2)  # the second frame: the drawing moved right 3 px, down 2 px
+LOCK_IOU_MEDIAN = 0.6  # measured 0.72 (cel_001 at 160 px, TINY)
+HAIR_IOU = 0.75  # measured 0.86
+
+
+def sample(name: str, shift=(0, 0)):
+    """A truth sample at `SIZE`: (RGB image, its segmentation record), moved by `shift`."""
+    rgb = cv2.cvtColor(cv2.imread(str(DATA / f"{name}.png")), cv2.COLOR_BGR2RGB)
+    labels = cv2.imread(str(DATA / f"{name}_labels.png"), cv2.IMREAD_UNCHANGED)
+    truth = json.loads((DATA / f"{name}.json").read_text())
+    dx, dy = shift
+    if shift != (0, 0):
+        rgb = np.roll(rgb, (dy, dx), axis=(0, 1))
+        labels = np.roll(labels, (dy, dx), axis=(0, 1))
+        for r in truth["regions"]:
+            r["root"] = [r["root"][0] + dx, r["root"][1] + dy]
+            r["tips"] = [[x + dx, y + dy] for x, y in r["tips"]]
+    rgb = cv2.resize(rgb, (SIZE, SIZE), interpolation=cv2.INTER_AREA)
+    return rgb, hairstyle_from_truth(labels, truth, size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hairstyle") / "kf.json"
+    frames = [sample("cel_001"), sample("cel_001", SHIFT)]
+    result = fit_hairstyle([f[0] for f in frames], segment=[f[1] for f in frames],
+                           settings=TINY, out=out)  # fmt: skip
+    return result, frames, out
+
+
+def test_one_bundle_per_lock_a_cap_and_a_head(fitted):
+    result, frames, out = fitted
+    kf = load_keyframes(out)
+    locks = [r for r in frames[0][1].regions if r.kind == "lock"]
+    kinds = [b.kind for b in kf.bundles]
+    assert kinds.count("lock") == len(locks) and kinds.count("cap") == 1
+    names = [b.name for b in kf.bundles]
+    assert len(set(names)) == len(names)
+    assert kf.head is not None and all(r > 0 for r in kf.head.radii)
+    assert all(len(b.keyframes) == 2 for b in kf.bundles)
+    assert result.as_json()["frames"][0]["locks"]
+
+
+def test_roots_on_the_head_and_guides_not_crumpled(fitted):
+    result, _, _ = fitted
+    kf = result.keyframes
+    for b in kf.bundles:
+        if b.kind != "lock":
+            continue
+        for k in b.keyframes:
+            p = plausibility(k, kf.head)
+            assert ROOT_RANGE[0] <= p["root_radius"] <= ROOT_RANGE[1], (b.name, p)
+            assert p["length_ratio"] <= CRUMPLE, (b.name, p)
+
+
+def test_visible_parts_match_the_regions(fitted):
+    result, _, _ = fitted
+    for report in result.reports:
+        ious = [row["iou"] for row in report.locks if row["kind"] == "lock"]
+        assert np.median(ious) >= LOCK_IOU_MEDIAN, report.locks
+        assert report.hair_iou >= HAIR_IOU
+
+
+def _obj_meshes(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """An OBJ's objects: name → (vertices, faces), read independently of hairfit."""
+    objects, verts, name = {}, [], None
+    for line in path.read_text().splitlines():
+        if line.startswith("o "):
+            name = line[2:].strip()
+            objects[name] = []
+        elif line.startswith("v "):
+            verts.append([float(v) for v in line.split()[1:4]])
+        elif line.startswith("f "):
+            objects[name].append([int(p.split("/")[0]) - 1 for p in line.split()[1:4]])
+    verts = np.asarray(verts)
+    return {n: (verts, np.asarray(f)) for n, f in objects.items()}
+
+
+def _far_first(meshes, camera):
+    w, h = camera.image_size
+    tris = []
+    for n, (v, f) in enumerate(meshes.values()):
+        px = v @ camera.matrix[:2, :3].T + camera.matrix[:2, 3]
+        depth = v @ camera.matrix[2, :3] + camera.matrix[2, 3]
+        for face in f:
+            tris.append((depth[face].mean(), n + 1, px[face]))
+    tris.sort(key=lambda t: -t[0])
+    labels = np.zeros((h, w), np.int32)
+    for _, n, p in tris:
+        cv2.fillConvexPoly(labels, np.round(p * 16 - 8).astype(np.int32), n, cv2.LINE_8, 4)
+    return labels
+
+
+def test_depth_order_through_the_exported_obj(fitted, tmp_path):
+    result, frames, _ = fitted
+    kf = result.keyframes
+    obj = export_obj(kf, tmp_path)[0]
+    meshes = _obj_meshes(obj)
+    names = list(meshes)
+    shown = _far_first(meshes, kf.camera)
+    alone = {n: _far_first({n: meshes[n]}, kf.camera) > 0 for n in names}
+    label_of = {row["name"]: row["label"] for row in result.reports[0].locks}
+    bundle_of = {v: k for k, v in label_of.items()}
+    checked = 0
+    for near, far in frames[0][1].nearer:
+        if near not in bundle_of or far not in bundle_of:
+            continue
+        a, b = bundle_of[near], bundle_of[far]
+        both = alone[a] & alone[b]
+        if both.sum() < 15:
+            continue
+        won = (shown[both] == names.index(a) + 1).mean()
+        lost = (shown[both] == names.index(b) + 1).mean()
+        assert won > lost, (a, b, won, lost)
+        checked += 1
+    assert checked >= 1
+
+
+def test_a_sequence_keeps_names_and_resume_does_not_refit(fitted):
+    result, frames, out = fitted
+    first, second = result.reports
+    assert second.new == [] and second.held == []
+    assert {r["name"]: r["label"] for r in first.locks} == {
+        r["name"]: r["label"] for r in second.locks
+    }
+    before = out.read_bytes()
+    t0 = time.perf_counter()
+    again = fit_hairstyle([f[0] for f in frames], segment=[f[1] for f in frames],
+                          settings=TINY, out=out, resume=True)  # fmt: skip
+    assert again.reports == [] and time.perf_counter() - t0 < 10
+    assert out.read_bytes() == before
+    assert [b.name for b in again.keyframes.bundles] == [b.name for b in result.keyframes.bundles]
+
+
+def test_lock_colour_sheet(fitted):
+    result, frames, _ = fitted
+    sheet = lock_colour_sheet(result.keyframes, frames[1][0])
+    assert sheet.shape == (SIZE, 3 * SIZE, 3)
+    front, side = sheet[:, SIZE : 2 * SIZE], sheet[:, 2 * SIZE :]
+    assert (front.min(axis=2) < 200).sum() > 200 and (side.min(axis=2) < 200).sum() > 50
