@@ -21,7 +21,7 @@ import resource
 import time
 import urllib.parse
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +65,8 @@ class CutResult:
         seconds: wall time of this run's work on the cut (a skipped cut: of the run that
             finished it).
         status: `ok`, `failed` or `skipped` (finished by an earlier run).
-        reason: why it failed or was skipped ('' when ok).
+        reason: why it failed or was skipped ('' when ok, but for a sheet that could not
+            be drawn).
         fitted: frames fitted by this run (a resumed cut: only those after its last
             finished frame).
         peak_rss_mb: peak resident memory of the process that fitted it, so far.
@@ -235,7 +236,10 @@ def fit_cut(
             resume=resume,
             on_frame=frame_done,
         )
-        rows[:] = _sheet(result.keyframes, frames, seeds, rows, out_dir / SHEET)
+        try:
+            rows[:] = _sheet(result.keyframes, frames, seeds, rows, out_dir / SHEET)
+        except HairfitError as error:  # no GL here: the fit stands without its picture
+            return finish("ok", f"no sheet: {error}")
         atomic_write_json(out_dir / FRAMES, rows)
     except (HairfitError, ValueError) as error:
         return finish("failed", str(error))
@@ -368,7 +372,9 @@ def _run_local(todo, workers, job, settings, max_tasks_per_child, tick, done) ->
                 except Exception as error:  # the worker died (killed, out of memory)
                     done(_failed(futures[future], f"the worker process died ({error!r})"))
         _drain(sink, queues.Empty, tick)
-    except BaseException:
+    except BaseException:  # interrupted: stop now (a worker would take the next cut)
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()  # what it finished is on disk; its frame in progress is lost
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
@@ -391,7 +397,11 @@ def _run_ray(address, todo, workers, job, settings, tick, done) -> None:
             else:
                 ray.init(address=address, **options)
         except (ConnectionError, ValueError, RuntimeError) as error:
-            raise HairfitError(f"--ray {address}: no Ray cluster there ({error})") from None
+            raise HairfitError(
+                f"--ray {address}: no Ray cluster there ({error}); start one "
+                "(ray start --head) or give --ray local"
+            ) from None
+    refs = {}
     try:
         from ray.util.queue import Empty, Queue
 
@@ -409,6 +419,10 @@ def _run_ray(address, todo, workers, job, settings, tick, done) -> None:
                 except Exception as error:  # the task's process died
                     done(_failed(refs[ref], f"the Ray task died ({type(error).__name__})"))
         _drain(sink, Empty, tick)
+    except BaseException:  # interrupted: the cluster's tasks stop too
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise
     finally:
         if started:
             ray.shutdown()
@@ -447,6 +461,9 @@ def run_batch(
             a module-level function (workers import it).
         max_tasks_per_child: recycle a local worker after this many cuts (None: never).
         progress: one tqdm bar on stderr over the cuts' frames.
+
+    Workers are spawned, so a script calling this needs `if __name__ == "__main__":`.
+    Interrupted, it stops the workers at once; what they finished is kept for the rerun.
     """
     from tqdm import tqdm
 
@@ -472,10 +489,13 @@ def run_batch(
     )
 
     def tick(name: str) -> None:
-        ticks[name] += 1
-        bar.update(1)
+        if ticks[name] < counts[name]:  # a late message of a cut already counted: none
+            ticks[name] += 1
+            bar.update(1)
 
     def done(row: CutResult) -> None:
+        if row.frames == 0:  # a worker that died said nothing of its cut
+            row = replace(row, frames=counts.get(row.name, 0))
         rows[row.name] = row
         bar.update(max(0, counts.get(row.name, 0) - ticks.get(row.name, 0)))
         ticks[row.name] = counts.get(row.name, 0)

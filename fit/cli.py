@@ -354,7 +354,9 @@ def bench(
 def batch(
     cuts: str = typer.Argument(..., help="a folder of cuts: one sub-folder of frames per cut"),
     out: str = typer.Option(..., "--out", help="the output folder (report.json, index.html)"),
-    workers: int = typer.Option(2, "--workers", help="worker processes (cuts fitted at once)"),
+    workers: int = typer.Option(
+        2, "--workers", help="worker processes: cuts fitted at once (--ray local: its CPUs)"
+    ),
     ray: str | None = typer.Option(
         None, "--ray", help="auto or ADDRESS: run the cuts on that Ray cluster (local: start one)"
     ),
@@ -370,7 +372,7 @@ def batch(
     """
     from fit.batch import run_batch
 
-    report = run_batch(cuts, out, workers=workers, ray=ray, progress=not json_out)
+    report = run_batch(cuts, out, workers=workers, ray=ray, progress=True)
     if json_out:
         emit_json(report)
     else:
@@ -455,7 +457,7 @@ def main(argv: list[str] | None = None) -> int:
         app(args=spread_variadic_options(args), prog_name="hairfit", standalone_mode=False)
     except (HairfitError, ValueError) as error:
         typer.echo(f"hairfit: error: {error}", err=True)
-        return 2
+        return getattr(error, "exit_code", 2)
     except typer.Abort:
         typer.echo("hairfit: aborted", err=True)
         return 130

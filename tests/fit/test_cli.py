@@ -8,7 +8,7 @@ import pytest
 
 from fit.cli import main
 
-COMMANDS = ["extract", "fit", "score", "preview", "export", "bench", "demo"]
+COMMANDS = ["extract", "fit", "score", "preview", "export", "bench", "demo", "batch"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
