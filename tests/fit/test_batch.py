@@ -157,3 +157,12 @@ def test_without_ray_the_message_names_the_extra(tmp_path, monkeypatch):
     make_cut(tmp_path / "cuts" / "a", "swing_a", 1)
     with pytest.raises(HairfitError, match=r"\[ray\] extra"):
         run_batch(tmp_path / "cuts", tmp_path / "out", ray="auto", settings=TINY)
+
+
+def test_the_gpu_check_runs_small_on_the_cpu():
+    """`fit/bench/gpu_check.py` is for a machine with a GPU; small, it runs here too."""
+    from fit.bench.gpu_check import gpu_check
+
+    figures = gpu_check(small=True)
+    assert figures["backend"] == "cpu" and figures["devices"]
+    assert figures["fit_auto_seconds"] > 0 and figures["raster_bundles_per_second"] > 0
