@@ -351,6 +351,37 @@ def bench(
 
 
 @app.command()
+def warmup(
+    children: str = typer.Option("1,2,3,4", "--children", help="the q to compile, e.g. 1,2,3,4"),
+    solver: str = typer.Option("bfgs", "--solver", help="bfgs or lm"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Compile the shipped topologies' solves into the on-disk cache, for quicker first fits."""
+    from fit.solving.warmup import warmup as compile_ahead
+
+    try:
+        qs = [int(v) for v in children.split(",") if v.strip()]
+    except ValueError:
+        raise HairfitError(f"--children takes numbers like 1,2,3,4, got {children!r}") from None
+    if not qs or min(qs) < 1:
+        raise HairfitError(f"--children takes numbers ≥ 1, got {children!r}")
+    if solver not in ("bfgs", "lm"):
+        raise HairfitError(f"--solver must be bfgs or lm, got {solver!r}")
+    where = keep_compiles()
+    seconds = compile_ahead(
+        qs,
+        solver,
+        on_topology=None if json_out else lambda q, s: typer.echo(f"q = {q}: {s:.1f} s"),
+    )
+    if json_out:
+        emit_json({"cache": where, "seconds": {str(q): round(s, 2) for q, s in seconds.items()}})
+    else:
+        typer.echo(
+            f"compiled {len(seconds)} topologies into {where or '(no cache: HAIRFIT_COMPILE_CACHE=off)'}"
+        )
+
+
+@app.command()
 def batch(
     cuts: str = typer.Argument(..., help="a folder of cuts: one sub-folder of frames per cut"),
     out: str = typer.Option(..., "--out", help="the output folder (report.json, index.html)"),

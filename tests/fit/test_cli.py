@@ -8,7 +8,7 @@ import pytest
 
 from fit.cli import main
 
-COMMANDS = ["extract", "fit", "score", "preview", "export", "bench", "demo", "batch"]
+COMMANDS = ["extract", "fit", "score", "preview", "export", "bench", "demo", "batch", "warmup"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -92,3 +92,16 @@ def test_the_command_keeps_its_compiles_for_the_next_run(tmp_path):
     assert _keeps_compiles(mine, enabled="off") == (str(tmp_path / "mine"), 0)
     where, hits = _keeps_compiles(mine)
     assert where == str(tmp_path / "mine") and hits >= 1
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--children", "two"], "--children takes numbers like 1,2,3,4"),
+        (["--children", "0"], "--children takes numbers ≥ 1"),
+        (["--solver", "adam"], "--solver must be bfgs or lm"),
+    ],
+)
+def test_warmup_refuses_bad_options_before_compiling(args, message, capsys):
+    assert main(["warmup", *args]) == 2
+    assert message in capsys.readouterr().err
