@@ -625,7 +625,7 @@ def contact_sheet(out_path: Path, columns: int = 8, cell: int = 192) -> Path:
 
 
 def report() -> None:
-    """Print the accuracy figures of `fit.extract` over the shipped frames (issue 4)."""
+    """Print the accuracy figures of `fit.extraction` over the shipped frames (issue 4)."""
     from fit.extraction.frame import load_frame
     from fit.extraction.lock import extract_lock
     from fit.io.masks import read_mask

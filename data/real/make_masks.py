@@ -1,6 +1,6 @@
 """Paint the ground-truth masks of the real drawings from the recipes in manifest.json.
 
-Independent of `fit.extract` (no ink model, no gap closing, no watershed): the lock is
+Independent of `fit.extraction` (no ink model, no gap closing, no watershed): the lock is
 the connected patch under the seed of its exact flat colours (or of white, for line art
 only), and each line pixel next to it goes to whichever side is nearer, so the lock owns
 half of its outline. ``cut`` polygons (x, y vertices) mark pixels that are never the lock,
