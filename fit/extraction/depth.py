@@ -1,0 +1,141 @@
+"""Depth order of drawn regions from T-junctions, as a DAG (`hairstyle.md`, "Depth from T-junctions").
+
+Where one outline ends on another, the line that runs through the junction is the nearer
+region's outline: of the three region boundaries meeting there, the two that continue each
+other (opposite directions) share the nearer region. Votes are summed over every junction
+between two regions; the net votes form a directed graph whose cycles are broken by
+dropping the weakest edges, and a topological sort gives the order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage as ndi
+
+# Two boundaries continue each other when their directions out of the junction are at
+# least this anti-parallel (cos below minus this).
+_THROUGH_COS = 0.6
+
+
+def boundary_points(labels: np.ndarray):
+    """Points between 4-neighbours of different label: (ys, xs, label_a, label_b), a < b."""
+    ys, xs, la, lb = [], [], [], []
+    for dy, dx in ((0, 1), (1, 0)):
+        a = labels[: labels.shape[0] - dy, : labels.shape[1] - dx]
+        b = labels[dy:, dx:]
+        r, c = np.nonzero(a != b)
+        ys.append(r + 0.5 * dy)
+        xs.append(c + 0.5 * dx)
+        va, vb = a[r, c], b[r, c]
+        la.append(np.minimum(va, vb))
+        lb.append(np.maximum(va, vb))
+    return np.concatenate(ys), np.concatenate(xs), np.concatenate(la), np.concatenate(lb)
+
+
+def junction_votes(labels: np.ndarray, radius: float, relevant: np.ndarray) -> dict:
+    """Votes ``{(near, far): weight}`` read from the T-junctions of a label image.
+
+    Args:
+        labels: ``(H, W)`` int label image (every pixel labelled).
+        radius: how far (px) from a junction its boundaries' directions are read.
+        relevant: bool per label: only votes between two relevant labels are kept (a
+            third, irrelevant region still makes the junction).
+    """
+    h, w = labels.shape
+    # Junctions: 2x2 blocks holding three or more labels.
+    q = np.stack([labels[:-1, :-1], labels[:-1, 1:], labels[1:, :-1], labels[1:, 1:]], 0)
+    qs = np.sort(q, axis=0)
+    distinct = 1 + (qs[1] != qs[0]) + (qs[2] != qs[1]) + (qs[3] != qs[2])
+    jmask = distinct >= 3
+    if not jmask.any():
+        return {}
+    jl, nj = ndi.label(ndi.binary_dilation(jmask, iterations=2))
+    centres = ndi.center_of_mass(jmask, jl, np.arange(1, nj + 1))
+    by, bx, ba, bb = boundary_points(labels)
+    pair_key = ba.astype(np.int64) * 65536 + bb
+    votes: dict = {}
+    r_in = 0.25 * radius
+    for cy, cx in centres:
+        cy, cx = cy + 0.5, cx + 0.5  # block centre
+        sel = (np.abs(by - cy) <= radius) & (np.abs(bx - cx) <= radius)
+        if not sel.any():
+            continue
+        dy, dx = by[sel] - cy, bx[sel] - cx
+        d = np.hypot(dy, dx)
+        ring = (d >= r_in) & (d <= radius)
+        keys = pair_key[sel][ring]
+        if len(keys) == 0:
+            continue
+        dirs = {}
+        for k in np.unique(keys):
+            m = keys == k
+            if m.sum() < 0.3 * radius:
+                continue
+            v = np.array([dx[ring][m].mean(), dy[ring][m].mean()])
+            n = np.linalg.norm(v)
+            # A boundary that leaves the junction in one direction has its mean far out.
+            if n < 0.35 * radius:
+                continue
+            dirs[(int(k // 65536), int(k % 65536))] = v / n
+        if len(dirs) < 3:
+            continue
+        labs = sorted({x for p in dirs for x in p})
+        for x in labs:
+            own = [(p, v) for p, v in dirs.items() if x in p]
+            for i in range(len(own)):
+                for j in range(i + 1, len(own)):
+                    (p1, v1), (p2, v2) = own[i], own[j]
+                    c = float(v1 @ v2)
+                    if c > -_THROUGH_COS:
+                        continue
+                    wgt = -c - _THROUGH_COS
+                    for y in (p1[0] if p1[1] == x else p1[1], p2[0] if p2[1] == x else p2[1]):
+                        if y != x and relevant[x] and relevant[y]:
+                            votes[(x, y)] = votes.get((x, y), 0.0) + wgt
+    return votes
+
+
+def order_from_votes(nodes: list[int], votes: dict, tie_key) -> tuple[list[int], dict]:
+    """A linear order of `nodes`, farthest first, agreeing with the strongest net votes.
+
+    Net votes ``v(a>b) - v(b>a)`` are edges; they are added strongest first and one that
+    would close a cycle is dropped (a greedy feedback-arc set). Nodes with no order
+    between them follow `tie_key` (smaller first = farther back).
+
+    Returns:
+        (order, edges): the order, and the kept edges ``{(near, far): net weight}``.
+    """
+    net: dict = {}
+    for (a, b), wgt in votes.items():
+        if a in nodes and b in nodes:
+            net[(a, b)] = net.get((a, b), 0.0) + wgt
+            net[(b, a)] = net.get((b, a), 0.0) - wgt
+    edges = sorted(((wgt, a, b) for (a, b), wgt in net.items() if wgt > 1e-6), reverse=True)
+    nearer: dict = {n: set() for n in nodes}  # far -> set of nearer nodes
+    kept = {}
+
+    def reaches(src, dst):  # is dst nearer than src already (src -> ... -> dst)?
+        stack, seen = [src], {src}
+        while stack:
+            u = stack.pop()
+            if u == dst:
+                return True
+            for v in nearer[u]:
+                if v not in seen:
+                    seen.add(v)
+                    stack.append(v)
+        return False
+
+    for wgt, a, b in edges:  # a nearer than b
+        if reaches(a, b):
+            continue  # b already nearer than a
+        nearer[b].add(a)
+        kept[(a, b)] = wgt
+    farther = {n: {b for (a, b) in kept if a == n} for n in nodes}
+    order, placed = [], set()
+    while len(order) < len(nodes):
+        ready = [n for n in nodes if n not in placed and farther[n] <= placed]
+        nxt = min(ready, key=tie_key)
+        order.append(nxt)
+        placed.add(nxt)
+    return order, kept
