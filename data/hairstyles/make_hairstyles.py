@@ -97,36 +97,43 @@ def _outline(canvas, mask, colour, width, rng, style, alpha=None):
     """Draw the outline of `mask` (supersampled) onto canvas (and alpha)."""
     cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     th = max(1, int(round(width * SS)))
+    S0, S1 = mask.shape
     for c in cs:
         pts = c.reshape(-1, 2)
         if len(pts) < 3:
             continue
-        if style == "sketch":
-            n = len(pts)
-            for _pass in range(2):
+        # The frame border is not a line: no stroke where the shape runs off the canvas.
+        on_edge = (pts[:, 0] <= 0) | (pts[:, 1] <= 0) | (pts[:, 0] >= S1 - 1) | (pts[:, 1] >= S0 - 1)
+        passes = 2 if style == "sketch" else 1
+        n = len(pts)
+        for _pass in range(passes):
+            keep = ~on_edge
+            q = pts.astype(float)
+            if style == "sketch":
                 jit = rng.normal(0, 0.5 * SS, 2)
                 wob = np.cumsum(rng.normal(0, 0.08 * SS, (n, 2)), axis=0)
                 wob -= np.linspace(0, 1, n)[:, None] * wob[-1]
                 q = pts + jit + np.clip(wob, -1.2 * SS, 1.2 * SS)
-                keep = np.ones(n, bool)
+                keep = keep.copy()
                 i = int(rng.integers(0, 60 * SS))
                 while i < n:
                     g = int(rng.uniform(1.5, 3.5) * SS)
                     keep[i : i + g] = False
                     i += g + int(rng.uniform(25, 90) * SS)
-                segs = np.split(np.arange(n), np.nonzero(~keep)[0])
-                for sg in segs:
-                    sg = sg[keep[sg]]
-                    if len(sg) > 1:
-                        poly = np.round(q[sg]).astype(np.int32).reshape(-1, 1, 2)
-                        cv2.polylines(canvas, [poly], False, colour, th, cv2.LINE_8)
-                        if alpha is not None:
-                            cv2.polylines(alpha, [poly], False, 255, th, cv2.LINE_8)
-        else:
-            poly = pts.astype(np.int32).reshape(-1, 1, 2)
-            cv2.polylines(canvas, [poly], True, colour, th, cv2.LINE_8)
-            if alpha is not None:
-                cv2.polylines(alpha, [poly], True, 255, th, cv2.LINE_8)
+            if keep.all():
+                segs = [np.append(np.arange(n), 0)]
+            else:
+                start = int(np.argmin(keep))  # begin at a gap so no run wraps around
+                order = np.roll(np.arange(n), -start)
+                kk = keep[order]
+                segs = [sg for sg in np.split(order, np.nonzero(~kk)[0]) if len(sg)]
+                segs = [sg[keep[sg]] for sg in segs]
+            for sg in segs:
+                if len(sg) > 1:
+                    poly = np.round(q[sg]).astype(np.int32).reshape(-1, 1, 2)
+                    cv2.polylines(canvas, [poly], False, colour, th, cv2.LINE_8)
+                    if alpha is not None:
+                        cv2.polylines(alpha, [poly], False, 255, th, cv2.LINE_8)
 
 
 def _hair_colours(rng, hair):

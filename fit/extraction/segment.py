@@ -30,7 +30,17 @@ from PIL import Image
 from scipy import ndimage as ndi
 
 from fit.errors import HairfitError
-from fit.extract import MIN_SIDE, Frame, _regions, load_frame, target_from_mask
+from fit.extract import (
+    MAX_GAP_PX,
+    MIN_SIDE,
+    Frame,
+    _gap_links,
+    MAX_LINE_PX,
+    _pocket_markers,
+    load_frame,
+    target_from_mask,
+)
+from skimage.segmentation import watershed
 from fit.extraction.depth import boundary_points, junction_votes, order_from_votes
 
 
@@ -170,6 +180,64 @@ def _hue_de(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------------
 # Region graph
+
+
+def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ink mask and strength (>= 1 on ink) at the working scale: `fit.extract`'s black-hat
+    of Lab lightness, with a lower floor in dark fills, so the line between near-black
+    hair and its neighbour (a few L units darker than the hair) still counts."""
+    light = _lab(rgb)[..., 0]
+    if scale > 1:
+        light = cv2.resize(light, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    light = cv2.GaussianBlur(light, (0, 0), 0.35 * scale)
+    size = int(2 * round(MAX_LINE_PX * scale / 2) + 1)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    closed = cv2.morphologyEx(light, cv2.MORPH_CLOSE, disc)
+    blackhat = closed - light
+    threshold = np.maximum(_INK_FLOOR, _INK_SHARE * closed)
+    strength = blackhat / threshold
+    ink = strength > 1.0
+    k = 2 * scale + 1
+    ink = cv2.morphologyEx(
+        ink.astype(np.uint8), cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    ).astype(bool)
+    return ink, strength
+
+
+# The least black-hat (Lab L units) that is ink, in the darkest fills.
+_INK_FLOOR = 4.0
+# The least black-hat that is ink, as a share of the local lightness (light pencil).
+_INK_SHARE = 0.15
+
+
+def _regions(rgb: np.ndarray, background: np.ndarray):
+    """Labels (every pixel, ink included), ink and scale: `fit.extract`'s region stage,
+    with the frame border eroded as if it were ink, so a line that stops a pixel short of
+    the border does not join the regions on its two sides (an edge-replicated gap would)."""
+    h, w = rgb.shape[:2]
+    scale = 2 if max(h, w) <= 1024 else 1
+    ink, strength = _ink_strength(rgb, scale)
+    if background.any():
+        bg = background
+        if scale > 1:
+            bg = cv2.resize(bg.astype(np.uint8), None, fx=scale, fy=scale,
+                            interpolation=cv2.INTER_NEAREST).astype(bool)
+        ink = ink & ~bg
+    links = _gap_links(ink, scale)
+    ink = ink | links
+    strength = np.where(links, np.maximum(strength, 2.0), strength)
+    free = ~ink
+    r = int(np.ceil((MAX_GAP_PX / 2 + 1.0) * scale))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    cores = cv2.erode(free.astype(np.uint8), disc, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    n, markers = cv2.connectedComponents(cores, connectivity=4)
+    if n <= 1:
+        markers = np.ones(ink.shape, np.int32)
+        n = 2
+    markers, _pockets = _pocket_markers(free, markers, n, scale)
+    elevation = cv2.GaussianBlur(np.clip(strength, 0.0, 8.0).astype(np.float32), (0, 0), 0.5 * scale)
+    labels = watershed(elevation, markers, connectivity=1).astype(np.int32)
+    return labels, ink, scale
 
 
 def _adjacency(labels: np.ndarray, ink: np.ndarray, n: int):
@@ -405,10 +473,8 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         fx, fy = float(face[0]), float(face[1])
         if not (0 <= fx < w and 0 <= fy < h):
             raise HairfitError(f"{name}: face point ({fx:g}, {fy:g}) is outside the {w}x{h} frame")
-    reg = _regions(Frame(rgb=rgb, background=frame.background, path=frame.path))
-    s = reg.scale
-    ink = reg.ink
-    labels = _merge_necks(reg.labels, ink, s)
+    labels, ink, s = _regions(rgb, frame.background)
+    labels = _merge_necks(labels, ink, s)
     H, W = labels.shape
     lab_big = _lab(rgb)
     if s > 1:
