@@ -139,3 +139,46 @@ def order_from_votes(nodes: list[int], votes: dict, tie_key) -> tuple[list[int],
         order.append(nxt)
         placed.add(nxt)
     return order, kept
+
+
+def convexity_votes(labels: np.ndarray, relevant: np.ndarray, sigma: float) -> dict:
+    """Votes ``{(near, far): weight}`` from the shape of each shared border.
+
+    A shared border is a piece of the nearer region's own outline, and a lock's outline is
+    convex (a tapered stroke, a rounded root): along it the nearer region fills less of a
+    small disc than the farther one. The weight is that difference, averaged over the
+    border, times the border's length in units of `sigma` (long borders count more).
+    """
+    import cv2
+
+    ids = np.nonzero(relevant)[0]
+    if len(ids) < 2:
+        return {}
+    blurred = {}
+    for i in ids:
+        blurred[int(i)] = cv2.GaussianBlur((labels == i).astype(np.float32), (0, 0), sigma)
+    votes: dict = {}
+    acc: dict = {}
+    for dy, dx in ((0, 1), (1, 0)):
+        a = labels[: labels.shape[0] - dy, : labels.shape[1] - dx]
+        b = labels[dy:, dx:]
+        r, c = np.nonzero((a != b) & relevant[a] & relevant[b])
+        la, lb = a[r, c], b[r, c]
+        lo, hi = np.minimum(la, lb), np.maximum(la, lb)
+        key = lo.astype(np.int64) * 65536 + hi
+        for k in np.unique(key):
+            m = key == k
+            x, y = int(k // 65536), int(k % 65536)
+            fx = blurred[x][r[m], c[m]]
+            fy = blurred[y][r[m], c[m]]
+            d = (fy - fx) / np.maximum(fx + fy, 1e-6)  # > 0: x convex here, x nearer
+            s, n = acc.get((x, y), (0.0, 0))
+            acc[(x, y)] = (s + float(d.sum()), n + int(m.sum()))
+    for (x, y), (s, n) in acc.items():
+        mean = s / max(n, 1)
+        wgt = abs(mean) * min(n / sigma, 20.0)
+        if mean > 0:
+            votes[(x, y)] = wgt
+        elif mean < 0:
+            votes[(y, x)] = wgt
+    return votes

@@ -41,7 +41,7 @@ from fit.extract import (
     target_from_mask,
 )
 from skimage.segmentation import watershed
-from fit.extraction.depth import boundary_points, junction_votes, order_from_votes
+from fit.extraction.depth import boundary_points, convexity_votes, junction_votes, order_from_votes
 
 
 @dataclass(frozen=True, eq=False)
@@ -518,7 +518,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     cont, _ = _adjacency(labels, ink, n)
     relevant = np.zeros(n, bool)
     relevant[hair_ids] = True
-    votes = junction_votes(labels, 7.0 * s, relevant)
+    votes = _votes(labels, relevant, s)
     # The cap: the largest hair region the face meets above its click (else the largest).
     cap = None
     if face_rc is not None:
@@ -568,6 +568,18 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     nearer = [(new_label[a], new_label[b]) for (a, b) in kept]
     face_xy = (fx, fy) if face is not None else None
     return Hairstyle2D(labels=out, regions=regions, size=(h, w), nearer=nearer, face=face_xy)
+
+
+# How much a T-junction vote counts against a convexity vote (`fit.extraction.depth`).
+T_WEIGHT = float(os.environ.get("HAIRFIT_SEG_TW", "1.0"))
+C_WEIGHT = float(os.environ.get("HAIRFIT_SEG_CW", "1.0"))
+
+
+def _votes(labels, relevant, s):
+    votes = {k: T_WEIGHT * v for k, v in junction_votes(labels, 7.0 * s, relevant).items()}
+    for k, v in convexity_votes(labels, relevant, 3.0 * s).items():
+        votes[k] = votes.get(k, 0.0) + C_WEIGHT * v
+    return votes
 
 
 def _describe(mask, label, kind, depth, centre, n_pieces) -> Region:

@@ -104,3 +104,45 @@ def score(truth_labels: np.ndarray, truth_regions: list[dict], pred_labels: np.n
         "children_right": c_right,
         "children_total": c_total,
     }
+
+
+def rasterise_locks(path) -> tuple[np.ndarray, list[dict], dict]:
+    """Label image of a hand-labelled drawing (``data/real/<name>_locks.json``).
+
+    The file gives ``size`` ``[H, W]``, ``image`` (path, relative to the file or absolute),
+    optional ``face`` ``[x, y]`` and ``locks``: ``[{"name", "kind", "depth", "children",
+    "polygons": [[[x, y], ...], ...], "clip": optional mask PNG}]``. Polygons are filled far
+    to near (by ``depth``), so a nearer lock covers a farther one; a lock's ``clip`` (or the
+    file's top-level ``clip``, e.g. the painted hair mass) limits what it covers.
+
+    Returns: (labels ``(H, W)`` uint8, regions as the truth JSON's, the file's other fields).
+    """
+    import json
+    from pathlib import Path
+
+    import cv2
+
+    p = Path(path)
+    meta = json.loads(p.read_text())
+    h, w = meta["size"]
+    labels = np.zeros((h, w), np.uint8)
+    clip_all = None
+    if meta.get("clip"):
+        clip_all = cv2.imread(str(p.parent / meta["clip"]), cv2.IMREAD_GRAYSCALE) > 127
+    locks = sorted(meta["locks"], key=lambda r: r["depth"])
+    regions = []
+    for i, lock in enumerate(locks, start=1):
+        m = np.zeros((h, w), np.uint8)
+        for poly in lock["polygons"]:
+            pts = np.round(np.asarray(poly, float) * 16).astype(np.int32).reshape(-1, 1, 2)
+            cv2.fillPoly(m, [pts], 1, lineType=cv2.LINE_8, shift=4)
+        m = m.astype(bool)
+        if clip_all is not None:
+            m &= clip_all
+        labels[m] = i
+        regions.append({"label": i, "kind": lock.get("kind", "lock"), "depth": lock["depth"],
+                        "children": lock.get("children", 1),
+                        "tips_visible": lock.get("tips_visible", True), "name": lock.get("name", "")})
+    present = set(np.unique(labels).tolist())
+    regions = [r for r in regions if r["label"] in present]
+    return labels, regions, meta
