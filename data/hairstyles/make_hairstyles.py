@@ -187,6 +187,8 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
 
     def paint(mask, colour, label, shade=None, shade_shift=None):
         canvas[mask] = (colour if coloured else paper).astype(np.uint8)
+        if alpha is not None:
+            alpha[mask] = 0  # an opaque fill hides the lines behind it
         if coloured and shade is not None:
             m8 = mask.astype(np.uint8)
             sh = np.roll(m8, shade_shift, axis=(0, 1))
@@ -223,6 +225,8 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
     for m in (neck, face):
         m = m.astype(bool)
         canvas[m] = (skin if coloured else paper).astype(np.uint8)
+        if alpha is not None:
+            alpha[m] = 0
         labels[m] = 0
         _outline(canvas, m, tuple(int(v) for v in ink), lw, rng, style, alpha)
     for sx in (-1, 1):
@@ -231,9 +235,13 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
         cv2.ellipse(eye, (int(ex * SS), int(ey * SS)), (int(rx * 0.16 * SS), int(ry * 0.12 * SS)), 0, 0, 360, 1, -1)
         e = eye.astype(bool)
         canvas[e] = (np.array([250, 250, 250]) if coloured else paper).astype(np.uint8)
+        if alpha is not None:
+            alpha[e] = 0
         _outline(canvas, e, tuple(int(v) for v in ink), lw * 0.8, rng, style, alpha)
         pupil = cv2.erode(eye, np.ones((3 * SS, 3 * SS), np.uint8)).astype(bool)
         canvas[pupil] = (40, 30, 30) if coloured else tuple(int(v) for v in ink)
+        if alpha is not None:
+            alpha[pupil] = 255
     # Cap: the skull's hair, over the top of the face, its lower edge across the forehead.
     top = np.linspace(np.pi, 2 * np.pi, 30)
     vol = rng.uniform(1.08, 1.25)

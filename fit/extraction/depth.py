@@ -169,11 +169,13 @@ def convexity_votes(labels: np.ndarray, relevant: np.ndarray, sigma: float) -> d
         for k in np.unique(key):
             m = key == k
             x, y = int(k // 65536), int(k % 65536)
-            fx = blurred[x][r[m], c[m]]
-            fy = blurred[y][r[m], c[m]]
+            # Read on both sides of the border, so neither side is favoured.
+            rr, cc = np.concatenate([r[m], r[m] + dy]), np.concatenate([c[m], c[m] + dx])
+            fx = blurred[x][rr, cc]
+            fy = blurred[y][rr, cc]
             d = (fy - fx) / np.maximum(fx + fy, 1e-6)  # > 0: x convex here, x nearer
             s, n = acc.get((x, y), (0.0, 0))
-            acc[(x, y)] = (s + float(d.sum()), n + int(m.sum()))
+            acc[(x, y)] = (s + float(d.sum()), n + len(d))
     for (x, y), (s, n) in acc.items():
         mean = s / max(n, 1)
         wgt = abs(mean) * min(n / sigma, 20.0)

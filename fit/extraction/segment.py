@@ -358,7 +358,7 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
             (cont[:, f] > 0)
             & (np.asarray(cy) > fyb)
             & (np.abs(np.asarray(cx) - mid) < 0.3 * (fx1 - fx0))
-            & (np.asarray(top) > fyb - 0.25 * (fyb - np.percentile(fy, 3)))
+            & (np.asarray(top) > fyb - 0.45 * (fyb - np.percentile(fy, 3)))
         )
         face |= neck & ~not_hair
     hair = ~not_hair & ~face
@@ -369,7 +369,38 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
         ref = colour[int(np.argmax(np.where(pool, area, -1)))]
         tol = float(np.clip(0.8 * _hue_de(ref, paper), 10.0, 25.0))
         hair &= _hue_de(colour, ref) < tol
-    return hair, face, background, area, cont, colour
+    return hair, face, background, area, cont, colour, line_art
+
+
+def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap):
+    """In line art, the parts of the face seen between locks (white like the hair): inside
+    the ellipse of the face's outline, and behind every hair region they touch."""
+    f = int(labels[face_rc])
+    fm = (labels == f).astype(np.uint8)
+    edge = cv2.dilate(fm, np.ones((3, 3), np.uint8)) > 0
+    out_bg = edge & (labels == background)
+    pts = np.argwhere(out_bg)[:, ::-1].astype(np.float32)
+    if len(pts) < 20:
+        pts = cv2.findNonZero(fm).reshape(-1, 2).astype(np.float32)
+    (ex, ey), (ea, eb), ang = cv2.fitEllipse(pts)
+    ell = np.zeros(labels.shape, np.uint8)
+    cv2.ellipse(ell, (int(ex), int(ey)), (int(0.53 * ea), int(0.53 * eb)), ang, 0, 360, 1, -1)
+    ell = ell.astype(bool)
+    net: dict = {}
+    for (a, b), v in votes.items():
+        net[(a, b)] = net.get((a, b), 0.0) + v
+        net[(b, a)] = net.get((b, a), 0.0) - v
+    for i in list(hair_ids):
+        if i == cap:
+            continue
+        m = labels == i
+        if (m & ell).sum() < 0.6 * m.sum():
+            continue
+        behind = [b for (a, b), v in net.items() if a == i and v > 0 and relevant[b]]
+        if behind:
+            continue  # something hair is behind it: a lock
+        hair_ids.remove(i)
+        relevant[i] = False
 
 
 # --------------------------------------------------------------------------------------------
@@ -491,7 +522,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
             d, idx = ndi.distance_transform_edt(ink, return_indices=True)
             r, c = int(idx[0][r, c]), int(idx[1][r, c])
         face_rc = (r, c)
-    hair, face_ids, background, area, cont, colour = _classify(
+    hair, face_ids, background, area, cont, colour, line_art = _classify(
         labels, ink, bg_alpha, lab_big, face_rc, s, name
     )
     # Slivers (under a few px²) go to the hair neighbour they share most border with.
@@ -516,6 +547,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         raise HairfitError(f"{name}: no hair found (no region of the hair's colour enclosed by line art)")
     area = np.bincount(labels.ravel(), minlength=n).astype(float)
     cont, _ = _adjacency(labels, ink, n)
+    on_border = np.bincount(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]), minlength=n)
     relevant = np.zeros(n, bool)
     relevant[hair_ids] = True
     votes = _votes(labels, relevant, s)
@@ -523,11 +555,35 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     cap = None
     if face_rc is not None:
         yy = ndi.mean(np.indices(labels.shape)[0], labels, hair_ids)
-        touching = [i for i, cy in zip(hair_ids, yy, strict=True) if cont[i, face_ids].sum() > 0 and cy < face_rc[0]]
+        touching = [i for i, cy in zip(hair_ids, yy, strict=True) if cy < face_rc[0]]
         if touching:
             cap = max(touching, key=lambda i: area[i])
     elif len(hair_ids) > 1:
         cap = max(hair_ids, key=lambda i: area[i])
+
+    if face_rc is not None:
+        # Eyes and other face parts half covered by a bang: mostly bordered by the face,
+        # small beside it, touching neither the cap nor the background (a lock reaches one).
+        face_area = area[face_ids].sum()
+        perim = cont.sum(axis=1)
+        for i in list(hair_ids):
+            if i == cap or cont[i, background] > 0 or (cap is not None and cont[i, cap] > 0):
+                continue
+            fshare = cont[i, face_ids].sum() / max(perim[i], 1)
+            if fshare > 0.3 and area[i] < 0.12 * face_area:
+                hair_ids.remove(i)
+                relevant[i] = False
+        # Paper between a lock and the neck, shut in by the frame border: it runs along
+        # the face or neck and off the frame, but never reaches the cap.
+        for i in list(hair_ids):
+            if i == cap or (cap is not None and cont[i, cap] > 0) or on_border[i] == 0:
+                continue
+            if cont[i, face_ids].sum() > 0.2 * max(perim[i], 1):
+                hair_ids.remove(i)
+                relevant[i] = False
+        if line_art:
+            _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap)
+        votes = {k: v for k, v in votes.items() if relevant[k[0]] and relevant[k[1]]}
 
     def tie(i):
         return (0 if i == cap else 1, -area[i])
@@ -570,15 +626,17 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     return Hairstyle2D(labels=out, regions=regions, size=(h, w), nearer=nearer, face=face_xy)
 
 
-# How much a T-junction vote counts against a convexity vote (`fit.extraction.depth`).
-T_WEIGHT = float(os.environ.get("HAIRFIT_SEG_TW", "1.0"))
-C_WEIGHT = float(os.environ.get("HAIRFIT_SEG_CW", "1.0"))
+# How much a convexity vote counts against a T-junction vote, for a pair that has no
+# T-junction vote (on generated frames convexity misleads beside thin slivers).
+C_WEIGHT = 0.5
 
 
 def _votes(labels, relevant, s):
-    votes = {k: T_WEIGHT * v for k, v in junction_votes(labels, 7.0 * s, relevant).items()}
+    votes = junction_votes(labels, 7.0 * s, relevant)
+    seen = {frozenset(k) for k in votes}
     for k, v in convexity_votes(labels, relevant, 3.0 * s).items():
-        votes[k] = votes.get(k, 0.0) + C_WEIGHT * v
+        if frozenset(k) not in seen:
+            votes[k] = votes.get(k, 0.0) + C_WEIGHT * v
     return votes
 
 
