@@ -222,7 +222,10 @@ def _regions(rgb: np.ndarray, background: np.ndarray):
         if scale > 1:
             bg = cv2.resize(bg.astype(np.uint8), None, fx=scale, fy=scale,
                             interpolation=cv2.INTER_NEAREST).astype(bool)
-        ink = ink & ~bg
+        # The edge of a figure on transparent paper parts it from the paper like a line,
+        # even where its own outline is faint or half transparent.
+        edge = cv2.dilate(bg.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~bg
+        ink = (ink & ~bg) | cv2.dilate(edge.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     links = _gap_links(ink, scale)
     ink = ink | links
     strength = np.where(links, np.maximum(strength, 2.0), strength)

@@ -111,9 +111,10 @@ def rasterise_locks(path) -> tuple[np.ndarray, list[dict], dict]:
 
     The file gives ``size`` ``[H, W]``, ``image`` (path, relative to the file or absolute),
     optional ``face`` ``[x, y]`` and ``locks``: ``[{"name", "kind", "depth", "children",
-    "polygons": [[[x, y], ...], ...], "clip": optional mask PNG}]``. Polygons are filled far
-    to near (by ``depth``), so a nearer lock covers a farther one; a lock's ``clip`` (or the
-    file's top-level ``clip``, e.g. the painted hair mass) limits what it covers.
+    "polygons": [[[x, y], ...], ...], "mask": optional PNG}]``. Polygons are filled far
+    to near (by ``depth``), so a nearer lock covers a farther one; a lock's ``mask`` (a painted
+    PNG) adds to its polygons; the file's top-level ``clip`` (e.g. the painted hair mass)
+    limits what every lock covers.
 
     Returns: (labels ``(H, W)`` uint8, regions as the truth JSON's, the file's other fields).
     """
@@ -137,6 +138,8 @@ def rasterise_locks(path) -> tuple[np.ndarray, list[dict], dict]:
             pts = np.round(np.asarray(poly, float) * 16).astype(np.int32).reshape(-1, 1, 2)
             cv2.fillPoly(m, [pts], 1, lineType=cv2.LINE_8, shift=4)
         m = m.astype(bool)
+        if lock.get("mask"):
+            m |= cv2.imread(str(p.parent / lock["mask"]), cv2.IMREAD_GRAYSCALE) > 127
         if clip_all is not None:
             m &= clip_all
         labels[m] = i
