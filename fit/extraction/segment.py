@@ -260,6 +260,15 @@ def _adjacency(labels: np.ndarray, ink: np.ndarray, n: int):
     return cont + cont.T, inky + inky.T
 
 
+def _centroids(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean row and column per label (NaN for an empty label)."""
+    cnt = np.bincount(labels.ravel(), minlength=n).astype(float)
+    rows = np.bincount(labels.ravel(), np.repeat(np.arange(labels.shape[0]), labels.shape[1]), n)
+    cols = np.bincount(labels.ravel(), np.tile(np.arange(labels.shape[1]), labels.shape[0]), n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return rows / cnt, cols / cnt
+
+
 def _relabel(labels: np.ndarray, parent: np.ndarray) -> np.ndarray:
     def find(x):
         while parent[x] != x:
@@ -338,9 +347,23 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
         if cand.any():
             big = np.argmax(np.where(cand, area, -1))
             line_art = bool(paper_like[big])
-    if face.any() and not line_art:
-        skin = colour[face][0]
-        face |= (np.linalg.norm(colour - skin, axis=1) < 10.0) & ~not_hair
+    ref = None
+    if not line_art:
+        # The hair colour: the largest region beside the face not of the face's colour
+        # (else the largest region), before skin is told from it: pale hair is near skin.
+        cand = ~not_hair & ~face
+        if face.any():
+            skin = colour[face][0]
+            cand &= np.linalg.norm(colour - skin, axis=1) > 3.0
+            touch = cont[:, face].sum(axis=1) > 0
+            if (cand & touch).any():
+                cand &= touch
+        if cand.any():
+            ref = colour[int(np.argmax(np.where(cand, area, -1)))]
+        if face.any():
+            d_skin = np.linalg.norm(colour - skin, axis=1)
+            d_hair = np.linalg.norm(colour - ref, axis=1) if ref is not None else np.inf
+            face |= (d_skin < 12.0) & (d_skin < d_hair) & ~not_hair
     # What the face encloses (eyes, mouth): regions whose neighbours are all face.
     for _ in range(2):
         if not face.any():
@@ -353,9 +376,10 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
         fy, fx = np.nonzero(labels[:: 2, :: 2] == f)
         fy, fx = fy * 2, fx * 2
         fx0, fx1, fyb = np.percentile(fx, 10), np.percentile(fx, 90), np.percentile(fy, 97)
-        cy = ndi.mean(np.indices(labels.shape)[0], labels, np.arange(n))
-        cx = ndi.mean(np.indices(labels.shape)[1], labels, np.arange(n))
-        top = ndi.minimum(np.indices(labels.shape)[0], labels, np.arange(n))
+        cy, cx = _centroids(labels, n)
+        rows = np.broadcast_to(np.arange(labels.shape[0])[:, None], labels.shape)
+        top = np.full(n, labels.shape[0], np.int64)
+        np.minimum.at(top, labels.ravel(), rows.ravel())
         mid = 0.5 * (fx0 + fx1)
         neck = (
             (cont[:, f] > 0)
@@ -365,11 +389,7 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
         )
         face |= neck & ~not_hair
     hair = ~not_hair & ~face
-    if not line_art and hair.any():
-        # The hair colour: the largest candidate touching the face (else the largest).
-        touch = (cont[:, face].sum(axis=1) > 0) if face.any() else np.ones(n, bool)
-        pool = hair & touch if (hair & touch).any() else hair
-        ref = colour[int(np.argmax(np.where(pool, area, -1)))]
+    if ref is not None and hair.any():
         tol = float(np.clip(0.8 * _hue_de(ref, paper), 10.0, 25.0))
         hair &= _hue_de(colour, ref) < tol
     return hair, face, background, area, cont, colour, line_art
@@ -557,7 +577,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     # The cap: the largest hair region the face meets above its click (else the largest).
     cap = None
     if face_rc is not None:
-        yy = ndi.mean(np.indices(labels.shape)[0], labels, hair_ids)
+        yy = _centroids(labels, n)[0][hair_ids]
         touching = [i for i, cy in zip(hair_ids, yy, strict=True) if cy < face_rc[0]]
         if touching:
             cap = max(touching, key=lambda i: area[i])
