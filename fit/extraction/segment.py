@@ -431,9 +431,10 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
 
 
 def _joins(labels, hair_ids, kept, cont, s):
-    """Pairs (a, b) of pieces that continue each other across a nearer region c."""
+    """Pairs (a, b) of pieces that continue each other across nearer regions: a lock in
+    three pieces joins twice (each piece at most once per end, so twice in all)."""
     by, bx, ba, bb = boundary_points(labels)
-    near_of = {}
+    near_of: dict = {}
     for (a, b) in kept:
         near_of.setdefault(b, set()).add(a)  # b is behind a
     cands = []
@@ -442,65 +443,75 @@ def _joins(labels, hair_ids, kept, cont, s):
         for b in ids[i + 1 :]:
             if cont[a, b] > 0:
                 continue
-            for c in near_of.get(a, set()) & near_of.get(b, set()):
-                score = _continuation(labels, by, bx, ba, bb, a, b, c, s)
+            over = near_of.get(a, set()) & near_of.get(b, set())
+            for c in over:
+                score = _continuation(labels, by, bx, ba, bb, a, b, c, over, s)
                 if score is not None:
                     cands.append((score, a, b))
     cands.sort(reverse=True)
-    used, out = set(), []
+    uses: dict = {}
+    out, parent = [], {i: i for i in ids}
+
+    def find(x):
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
     for _score, a, b in cands:
-        if a in used or b in used:
+        if uses.get(a, 0) >= 2 or uses.get(b, 0) >= 2 or find(a) == find(b):
             continue
-        used.update((a, b))
+        uses[a] = uses.get(a, 0) + 1
+        uses[b] = uses.get(b, 0) + 1
+        parent[find(b)] = find(a)
         out.append((a, b))
     return out
 
 
-def _contact(by, bx, ba, bb, a, c):
-    lo, hi = min(a, c), max(a, c)
-    m = (ba == lo) & (bb == hi)
-    if m.sum() < 4:
+def _shape(labels, lab):
+    """Centroid, unit axis, length along it and mean width of a piece (PCA of its pixels)."""
+    yy, xx = np.nonzero(labels == lab)
+    if len(yy) < 10:
         return None
-    pts = np.stack([bx[m], by[m]], 1)
-    centre = pts.mean(0)
-    extent = float(np.ptp(pts, axis=0).max())
-    return centre, extent, pts
+    pts = np.stack([xx, yy], 1).astype(float)
+    c = pts.mean(0)
+    q = pts - c
+    w, v = np.linalg.eigh(q.T @ q / len(q))
+    axis = v[:, 1]
+    t = q @ axis
+    length = float(np.ptp(t)) + 1.0
+    return c, axis, length, len(pts) / length, pts
 
 
-def _continuation(labels, by, bx, ba, bb, a, b, c, s):
-    ca, cb = _contact(by, bx, ba, bb, a, c), _contact(by, bx, ba, bb, b, c)
-    if ca is None or cb is None:
+def _continuation(labels, by, bx, ba, bb, a, b, c, over, s):
+    """How well piece b continues piece a across the nearer regions `over` (None: not)."""
+    sa, sb = _shape(labels, a), _shape(labels, b)
+    if sa is None or sb is None:
         return None
-    (pa, ea, _), (pb, eb, _) = ca, cb
-    if max(ea, eb) > 2.2 * max(min(ea, eb), 1.0):
+    (ca, ua, la, wa, pa), (cb, ub, lb, wb, pb) = sa, sb
+    if max(wa, wb) > 2.2 * max(min(wa, wb), 1.0):
         return None  # unlike widths
-    v = pb - pa
+    v = cb - ca
     dist = float(np.linalg.norm(v))
-    if dist < 1.0 or dist > 4.0 * max(ea, eb) + 10 * s:
+    if dist < 1.0:
         return None
     u = v / dist
-    dirs = []
-    for p, lab, e in ((pa, a, ea), (pb, b, eb)):
-        r = max(1.5 * e, 6.0 * s)
-        y0, y1 = int(max(p[1] - r, 0)), int(min(p[1] + r + 1, labels.shape[0]))
-        x0, x1 = int(max(p[0] - r, 0)), int(min(p[0] + r + 1, labels.shape[1]))
-        yy, xx = np.nonzero(labels[y0:y1, x0:x1] == lab)
-        if len(yy) < 5:
-            return None
-        q = np.array([xx.mean() + x0, yy.mean() + y0])
-        d = p - q
-        dirs.append(d / max(np.linalg.norm(d), 1e-9))
-    cos_a = float(dirs[0] @ u)
-    cos_b = float(dirs[1] @ -u)
-    if min(cos_a, cos_b) < 0.75:
+    # Each elongated piece points at the other (a piece about as long as wide has no axis).
+    cos = [abs(float(ax @ u)) for ax, ln, wd in ((ua, la, wa), (ub, lb, wb)) if ln > 1.5 * wd]
+    if not cos or min(cos) < 0.8:
         return None
-    # The straight way between the contacts runs through the nearer region only.
-    t = np.linspace(0.15, 0.85, 25)
-    xs = np.clip((pa[0] + t * v[0]).astype(int), 0, labels.shape[1] - 1)
-    ys = np.clip((pa[1] + t * v[1]).astype(int), 0, labels.shape[0] - 1)
-    if np.mean(labels[ys, xs] == c) < 0.8:
+    # The gap between their nearest points is short and covered by the nearer regions.
+    ka = pa[np.argmin(((pa - cb) ** 2).sum(1))]
+    kb = pb[np.argmin(((pb - ka) ** 2).sum(1))]
+    gap = kb - ka
+    glen = float(np.linalg.norm(gap))
+    if glen > 4.0 * max(wa, wb) + 10 * s:
         return None
-    return cos_a + cos_b
+    t = np.linspace(0.1, 0.9, 25)
+    xs = np.clip((ka[0] + t * gap[0]).astype(int), 0, labels.shape[1] - 1)
+    ys = np.clip((ka[1] + t * gap[1]).astype(int), 0, labels.shape[0] - 1)
+    if glen > 2 * s and np.mean(np.isin(labels[ys, xs], list(over))) < 0.75:
+        return None
+    return float(np.mean(cos)) - 0.1 * glen / max(wa, wb)
 
 
 # --------------------------------------------------------------------------------------------
@@ -614,7 +625,15 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     _order, kept = order_from_votes(hair_ids, votes, tie)
     joins = _joins(labels, [i for i in hair_ids if i != cap], kept, cont, s)
     pieces = {i: [i] for i in hair_ids}
+    into = {i: i for i in hair_ids}
     for a, b in joins:
+        while into[a] != a:
+            a = into[a]
+        while into[b] != b:
+            b = into[b]
+        if a == b:
+            continue
+        into[b] = a
         pieces[a].extend(pieces.pop(b))
         labels[labels == b] = a
         votes = {((a if x == b else x), (a if y == b else y)): v for (x, y), v in votes.items()}
