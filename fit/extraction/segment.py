@@ -395,6 +395,10 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
     return hair, face, background, area, cont, colour, line_art
 
 
+# Net junction votes below this do not make a face piece a lock (they are noisy).
+_FACE_PIECE_MARGIN = 0.15
+
+
 def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap):
     """In line art, the parts of the face seen between locks (white like the hair): inside
     the ellipse of the face's outline, and behind every hair region they touch."""
@@ -407,8 +411,12 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         pts = cv2.findNonZero(fm).reshape(-1, 2).astype(np.float32)
     (ex, ey), (ea, eb), ang = cv2.fitEllipse(pts)
     ell = np.zeros(labels.shape, np.uint8)
-    cv2.ellipse(ell, (int(ex), int(ey)), (int(0.53 * ea), int(0.53 * eb)), ang, 0, 360, 1, -1)
+    cv2.ellipse(ell, (int(ex), int(ey)), (int(0.56 * ea), int(0.56 * eb)), ang, 0, 360, 1, -1)
     ell = ell.astype(bool)
+    cont_cap = np.zeros(int(labels.max()) + 1, np.int64)
+    if cap is not None:
+        capm = cv2.dilate((labels == cap).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        cont_cap = np.bincount(labels[capm], minlength=len(cont_cap))
     net: dict = {}
     for (a, b), v in votes.items():
         net[(a, b)] = net.get((a, b), 0.0) + v
@@ -419,9 +427,11 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         m = labels == i
         if (m & ell).sum() < 0.6 * m.sum():
             continue
-        behind = [b for (a, b), v in net.items() if a == i and v > 0 and relevant[b]]
+        behind = [b for (a, b), v in net.items() if a == i and v > _FACE_PIECE_MARGIN and relevant[b]]
         if behind:
             continue  # something hair is behind it: a lock
+        if cap is not None and cont_cap[i] > 0 and net.get((cap, i), 0.0) <= _FACE_PIECE_MARGIN:
+            continue  # hangs from the cap, not shown to be under it: a bang
         hair_ids.remove(i)
         relevant[i] = False
 
@@ -612,6 +622,8 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         for i in list(hair_ids):
             if i == cap or (cap is not None and cont[i, cap] > 0) or on_border[i] == 0:
                 continue
+            if cont[i, background] > 0:
+                continue  # reaches the paper outside: a lock's outline parts them
             if cont[i, face_ids].sum() > 0.2 * max(perim[i], 1):
                 hair_ids.remove(i)
                 relevant[i] = False
