@@ -183,19 +183,24 @@ def _hue_de(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
-    """Ink mask and strength (>= 1 on ink) at the working scale: `fit.extract`'s black-hat
-    of Lab lightness, with a lower floor in dark fills, so the line between near-black
-    hair and its neighbour (a few L units darker than the hair) still counts."""
-    light = _lab(rgb)[..., 0]
-    if scale > 1:
-        light = cv2.resize(light, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
-    light = cv2.GaussianBlur(light, (0, 0), 0.35 * scale)
-    size = int(2 * round(MAX_LINE_PX * scale / 2) + 1)
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    closed = cv2.morphologyEx(light, cv2.MORPH_CLOSE, disc)
-    blackhat = closed - light
-    threshold = np.maximum(_INK_FLOOR, _INK_SHARE * closed)
-    strength = blackhat / threshold
+    """Ink mask and strength (>= 1 on ink) at the working scale.
+
+    `fit.extract`'s black-hat (dark valleys narrower than a stroke) relative to the local
+    fill, read on two channels and the stronger kept: Lab lightness, and the brightest
+    RGB channel, on which a grey line stands out from a saturated dark fill (navy hair
+    and its dark-grey outline have about the same lightness). The floor is low in dark
+    fills, so the line between near-black hair and its neighbour still counts.
+    """
+    strength = None
+    for channel in (_lab(rgb)[..., 0], rgb.max(axis=2).astype(np.float32) * (100.0 / 255.0)):
+        if scale > 1:
+            channel = cv2.resize(channel, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+        channel = cv2.GaussianBlur(channel, (0, 0), 0.35 * scale)
+        size = int(2 * round(MAX_LINE_PX * scale / 2) + 1)
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        closed = cv2.morphologyEx(channel, cv2.MORPH_CLOSE, disc)
+        one = (closed - channel) / np.maximum(_INK_FLOOR, _INK_SHARE * closed)
+        strength = one if strength is None else np.maximum(strength, one)
     ink = strength > 1.0
     k = 2 * scale + 1
     ink = cv2.morphologyEx(
