@@ -285,15 +285,25 @@ def _relabel(labels: np.ndarray, parent: np.ndarray) -> np.ndarray:
     return roots[labels]
 
 
-def _merge_necks(labels: np.ndarray, ink: np.ndarray, s: int) -> np.ndarray:
-    """Join neighbours whose shared border is mostly ink-free: one region cut by a neck."""
+# Mean colours (Lab ΔE) further apart than this are two regions even across a neck.
+_NECK_DE = 15.0
+
+
+def _merge_necks(labels: np.ndarray, ink: np.ndarray, s: int, lab_big: np.ndarray) -> np.ndarray:
+    """Join neighbours whose shared border is mostly ink-free and whose mean colours agree:
+    one region cut by a neck (a skin region and a hair region meeting at a gap in the
+    line are not one)."""
     n = int(labels.max()) + 1
     cont, inky = _adjacency(labels, ink, n)
+    free = ~ink
+    cnt = np.maximum(np.bincount(labels[free], minlength=n), 1).astype(float)
+    mean = np.stack([np.bincount(labels[free], lab_big[..., c][free], n) / cnt for c in range(3)], 1)
+    de = np.linalg.norm(mean[:, None, :] - mean[None, :, :], axis=2)
     parent = np.arange(n)
     a_idx, b_idx = np.nonzero(np.triu(cont, 1))
     for a, b in zip(a_idx, b_idx, strict=True):
         free = cont[a, b] - inky[a, b]
-        if free >= 3 * s and free > 0.5 * cont[a, b]:
+        if free >= 3 * s and free > 0.5 * cont[a, b] and de[a, b] < _NECK_DE:
             ra, rb = a, b
             while parent[ra] != ra:
                 ra = parent[ra]
@@ -554,11 +564,11 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         if not (0 <= fx < w and 0 <= fy < h):
             raise HairfitError(f"{name}: face point ({fx:g}, {fy:g}) is outside the {w}x{h} frame")
     labels, ink, s = _regions(rgb, frame.background)
-    labels = _merge_necks(labels, ink, s)
     H, W = labels.shape
     lab_big = _lab(rgb)
     if s > 1:
         lab_big = cv2.resize(lab_big, (W, H), interpolation=cv2.INTER_NEAREST)
+    labels = _merge_necks(labels, ink, s, lab_big)
     bg_alpha = frame.background
     if s > 1 and bg_alpha.any():
         bg_alpha = cv2.resize(bg_alpha.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
