@@ -410,15 +410,20 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
     return hair, face, background, area, cont, colour, line_art
 
 
+# A region smaller than this share of the frame is a sliver (between doubled strokes, at
+# a crowded junction), not a lock: it joins its neighbour.
+_MIN_LOCK_SHARE = 0.0006
+
 # Net junction votes below this do not make a face piece a lock (they are noisy).
 _FACE_PIECE_MARGIN = 0.15
 
 
-def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap):
+def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont):
     """In line art, the parts of the face seen between locks (white like the hair): inside
     the ellipse of the face's outline, and behind every hair region they touch."""
     f = int(labels[face_rc])
     fm = (labels == f).astype(np.uint8)
+    face_area = float(fm.sum())
     edge = cv2.dilate(fm, np.ones((3, 3), np.uint8)) > 0
     out_bg = edge & (labels == background)
     pts = np.argwhere(out_bg)[:, ::-1].astype(np.float32)
@@ -440,7 +445,15 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         if i == cap:
             continue
         m = labels == i
-        if (m & ell).sum() < 0.6 * m.sum():
+        inside = (m & ell).sum() >= 0.6 * m.sum()
+        # Or paper seen between locks beside the face: shut in by face and hair alone.
+        pocket = (
+            cont[i, face_ids].sum() > 0
+            and cont[i, background] == 0
+            and cont_cap[i] == 0
+            and m.sum() < 0.05 * face_area
+        )
+        if not (inside or pocket):
             continue
         behind = [b for (a, b), v in net.items() if a == i and v > _FACE_PIECE_MARGIN and relevant[b]]
         if behind:
@@ -585,7 +598,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         labels, ink, bg_alpha, lab_big, face_rc, s, name
     )
     # Slivers (under a few px²) go to the hair neighbour they share most border with.
-    min_area = 25.0 * s * s
+    min_area = max(25.0, _MIN_LOCK_SHARE * h * w) * s * s
     for i in np.nonzero(hair & (area < min_area))[0]:
         nb = np.where(hair, cont[i], 0)
         nb[i] = 0
@@ -643,7 +656,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
                 hair_ids.remove(i)
                 relevant[i] = False
         if line_art:
-            _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap)
+            _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont)
         votes = {k: v for k, v in votes.items() if relevant[k[0]] and relevant[k[1]]}
 
     def tie(i):
