@@ -54,7 +54,7 @@ def junction_votes(labels: np.ndarray, radius: float, relevant: np.ndarray) -> d
     by, bx, ba, bb = boundary_points(labels)
     pair_key = ba.astype(np.int64) * 65536 + bb
     votes: dict = {}
-    r_in = 0.25 * radius
+    r_in = 0.4 * radius
     for cy, cx in centres:
         cy, cx = cy + 0.5, cx + 0.5  # block centre
         sel = (np.abs(by - cy) <= radius) & (np.abs(bx - cx) <= radius)

@@ -412,7 +412,7 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
 
 # A region smaller than this share of the frame is a sliver (between doubled strokes, at
 # a crowded junction), not a lock: it joins its neighbour.
-_MIN_LOCK_SHARE = 0.0006
+_MIN_LOCK_SHARE = 0.0012
 
 # Net junction votes below this do not make a face piece a lock (they are noisy).
 _FACE_PIECE_MARGIN = 0.15
@@ -714,7 +714,7 @@ C_WEIGHT = 0.5
 
 
 def _votes(labels, relevant, s):
-    votes = junction_votes(labels, 7.0 * s, relevant)
+    votes = junction_votes(labels, 5.0 * s, relevant)
     seen = {frozenset(k) for k in votes}
     for k, v in convexity_votes(labels, relevant, 3.0 * s).items():
         if frozenset(k) not in seen:
