@@ -410,6 +410,17 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
     return hair, face, background, area, cont, colour, line_art
 
 
+def _circularity(mask: np.ndarray) -> float:
+    """4π area / perimeter² of a mask's largest outer contour (1 for a disc, about 0.85 for
+    a 2:1 ellipse, under 0.6 for a tapered or jagged lock)."""
+    cs, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return 0.0
+    c = max(cs, key=cv2.contourArea)
+    per = cv2.arcLength(c, True)
+    return float(4 * np.pi * cv2.contourArea(c) / max(per * per, 1e-9))
+
+
 # A region smaller than this share of the frame is a sliver (between doubled strokes, at
 # a crowded junction), not a lock: it joins its neighbour.
 _MIN_LOCK_SHARE = 0.0012
@@ -420,18 +431,21 @@ _FACE_PIECE_MARGIN = 0.15
 
 def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont):
     """In line art, the parts of the face seen between locks (white like the hair): inside
-    the ellipse of the face's outline, and behind every hair region they touch."""
+    the ellipse of the face's outline and behind every hair region they touch; the neck
+    (under the face); eyes half under a bang (small and round)."""
     f = int(labels[face_rc])
     fm = (labels == f).astype(np.uint8)
     face_area = float(fm.sum())
+    # The face's ellipse from where its outline meets the paper, if that is most of its
+    # outline, else from its convex hull (locks lie over its sides).
     edge = cv2.dilate(fm, np.ones((3, 3), np.uint8)) > 0
-    out_bg = edge & (labels == background)
-    pts = np.argwhere(out_bg)[:, ::-1].astype(np.float32)
-    if len(pts) < 20:
-        pts = cv2.findNonZero(fm).reshape(-1, 2).astype(np.float32)
+    pts = np.argwhere(edge & (labels == background))[:, ::-1].astype(np.float32)
+    hull = cv2.convexHull(cv2.findNonZero(fm)).reshape(-1, 2).astype(np.float32)
+    if len(pts) < 0.5 * cv2.arcLength(hull.reshape(-1, 1, 2), True):
+        pts = hull
     (ex, ey), (ea, eb), ang = cv2.fitEllipse(pts)
     ell = np.zeros(labels.shape, np.uint8)
-    cv2.ellipse(ell, (int(ex), int(ey)), (int(0.56 * ea), int(0.56 * eb)), ang, 0, 360, 1, -1)
+    cv2.ellipse(ell, (int(ex), int(ey)), (int(0.5 * ea), int(0.5 * eb)), ang, 0, 360, 1, -1)
     ell = ell.astype(bool)
     cont_cap = np.zeros(int(labels.max()) + 1, np.int64)
     if cap is not None:
@@ -445,13 +459,30 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         if i == cap:
             continue
         m = labels == i
-        inside = (m & ell).sum() >= 0.6 * m.sum()
+        n_px = float(m.sum())
+        yy, xx = np.nonzero(m)
+        # The neck: mostly in the strip under the face, off the cap.
+        in_strip = (np.abs(xx - ex) < 0.35 * ea) & (yy > ey + 0.35 * eb)
+        neck = in_strip.mean() > 0.6 and cont_cap[i] == 0
+        # An eye half under a bang: a small, round region inside the face.
+        eye = (
+            (m & ell).sum() >= 0.8 * n_px
+            and n_px < 0.08 * face_area
+            and _circularity(m) > 0.8
+            and cont_cap[i] == 0
+            and cont[i, background] == 0
+        )
+        if neck or eye:
+            hair_ids.remove(i)
+            relevant[i] = False
+            continue
+        inside = (m & ell).sum() >= 0.6 * n_px
         # Or paper seen between locks beside the face: shut in by face and hair alone.
         pocket = (
             cont[i, face_ids].sum() > 0
             and cont[i, background] == 0
             and cont_cap[i] == 0
-            and m.sum() < 0.05 * face_area
+            and n_px < 0.05 * face_area
         )
         if not (inside or pocket):
             continue
