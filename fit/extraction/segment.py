@@ -688,6 +688,20 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
                 relevant[i] = False
         if line_art:
             _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont)
+        # The hair is one mass on the head: keep what reaches the cap or the face through
+        # hair (arms and legs drawn in line art touch neither).
+        f_click = int(labels[face_rc])
+        reach = {i for i in hair_ids if i == cap or cont[i, f_click] > 0}
+        todo = list(reach)
+        while todo:
+            u = todo.pop()
+            for v in hair_ids:
+                if v not in reach and cont[u, v] > 0:
+                    reach.add(v)
+                    todo.append(v)
+        for i in [i for i in hair_ids if i not in reach]:
+            hair_ids.remove(i)
+            relevant[i] = False
         votes = {k: v for k, v in votes.items() if relevant[k[0]] and relevant[k[1]]}
 
     def tie(i):
