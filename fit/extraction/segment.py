@@ -767,6 +767,11 @@ def _votes(labels, relevant, s):
     return votes
 
 
+# Skeleton ends nearer the root than this many times the lock's largest inscribed radius
+# are corners of its blunt root end.
+_ROOT_CORNER_WIDTHS = 1.0
+
+
 def _describe(mask, label, kind, depth, centre, n_pieces) -> Region:
     """Root, tips and children of one region from its skeleton."""
     whole = mask
@@ -792,8 +797,15 @@ def _describe(mask, label, kind, depth, centre, n_pieces) -> Region:
         return Region(label, kind, mask, depth, 0, root, [], n_pieces)
     try:
         t = target_from_mask(whole, root=root, name="segment")
-        tips = [(float(x), float(y)) for x, y in t.tips]
-        children = int(t.children)
+        # A blunt root end forks the skeleton at its corners: ends within a lock's width
+        # of the root are those corners, not tips.
+        width = float(ndi.distance_transform_edt(whole).max())
+        tips = [
+            (float(x), float(y))
+            for x, y in t.tips
+            if np.hypot(x - root[0], y - root[1]) > _ROOT_CORNER_WIDTHS * width
+        ]
+        children = max(1, len(tips)) if len(t.tips) else int(t.children)
     except HairfitError:
         tips, children = [], 1
     return Region(label, kind, mask, depth, children, root, tips, n_pieces)
