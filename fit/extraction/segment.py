@@ -318,7 +318,7 @@ def _merge_necks(labels: np.ndarray, ink: np.ndarray, s: int, lab_big: np.ndarra
 # Hair or not hair
 
 
-def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
+def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name, pick_hair=True):
     """Hair labels (bool per label), the face labels, and whether the frame is line art."""
     n = int(labels.max()) + 1
     area = np.bincount(labels.ravel(), minlength=n).astype(float)
@@ -404,7 +404,7 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name):
         )
         face |= neck & ~not_hair
     hair = ~not_hair & ~face
-    if ref is not None and hair.any():
+    if ref is not None and hair.any() and pick_hair:
         tol = float(np.clip(0.8 * _hue_de(ref, paper), 10.0, 25.0))
         hair &= _hue_de(colour, ref) < tol
     return hair, face, background, area, cont, colour, line_art
@@ -427,6 +427,36 @@ _MIN_LOCK_SHARE = 0.0012
 
 # Net junction votes below this do not make a face piece a lock (they are noisy).
 _FACE_PIECE_MARGIN = 0.15
+
+
+def _guess_face(labels, ink, bg_alpha, lab_big, s, name):
+    """A pixel on the face when no click is given (None where none is found): in colour,
+    the largest region outside the hair's colour family, the family being the one with the
+    most regions (a hairstyle is many locks of one colour, a face one region); in line
+    art, the largest round region."""
+    cand, _face, background, area, cont, colour, line_art = _classify(
+        labels, ink, bg_alpha, lab_big, None, s, name, pick_hair=False
+    )
+    ids = [int(i) for i in np.nonzero(cand)[0] if area[i] >= 25 * s * s]
+    if len(ids) < 2:
+        return None
+    if line_art:
+        big = sorted(ids, key=lambda i: -area[i])[:4]
+        round_ = [i for i in big if _circularity(labels == i) > 0.5]
+        if not round_:
+            return None
+        f = round_[0]
+    else:
+        tol = 12.0
+        fam = {i: [j for j in ids if _hue_de(colour[i], colour[j]) < tol] for i in ids}
+        hair_ref = max(ids, key=lambda i: (len(fam[i]), sum(area[j] for j in fam[i])))
+        others = [i for i in ids if i not in fam[hair_ref]]
+        if not others:
+            return None
+        f = max(others, key=lambda i: area[i])
+    d = cv2.distanceTransform((labels == f).astype(np.uint8), cv2.DIST_L2, 3)
+    r, c = np.unravel_index(int(np.argmax(d)), d.shape)
+    return (int(r), int(c))
 
 
 def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont):
@@ -625,6 +655,8 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
             d, idx = ndi.distance_transform_edt(ink, return_indices=True)
             r, c = int(idx[0][r, c]), int(idx[1][r, c])
         face_rc = (r, c)
+    else:
+        face_rc = _guess_face(labels, ink, bg_alpha, lab_big, s, name)
     hair, face_ids, background, area, cont, colour, line_art = _classify(
         labels, ink, bg_alpha, lab_big, face_rc, s, name
     )
