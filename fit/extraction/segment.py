@@ -709,8 +709,9 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
                 hair_ids.remove(i)
                 relevant[i] = False
         # Paper between a lock and the neck, shut in by the frame border: it runs along
-        # the face or neck and off the frame, but never reaches the cap.
-        for i in list(hair_ids):
+        # the face or neck and off the frame, but never reaches the cap (in colour, the
+        # colour already tells paper from hair).
+        for i in list(hair_ids) if line_art else []:
             if i == cap or (cap is not None and cont[i, cap] > 0) or on_border[i] == 0:
                 continue
             if cont[i, background] > 0:
