@@ -103,7 +103,9 @@ def _outline(canvas, mask, colour, width, rng, style, alpha=None):
         if len(pts) < 3:
             continue
         # The frame border is not a line: no stroke where the shape runs off the canvas.
-        on_edge = (pts[:, 0] <= 0) | (pts[:, 1] <= 0) | (pts[:, 0] >= S1 - 1) | (pts[:, 1] >= S0 - 1)
+        on_edge = (
+            (pts[:, 0] <= 0) | (pts[:, 1] <= 0) | (pts[:, 0] >= S1 - 1) | (pts[:, 1] >= S0 - 1)
+        )
         passes = 2 if style == "sketch" else 1
         n = len(pts)
         for _pass in range(passes):
@@ -148,14 +150,24 @@ def _hair_colours(rng, hair):
     return fill, shadow
 
 
-def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None = None,
-               bold: bool | None = None, zoom: float | None = None):
+def make_frame(
+    seed: int,
+    style: str = "cel",
+    size: int = 384,
+    hair: str | None = None,
+    bold: bool | None = None,
+    zoom: float | None = None,
+):
     """One drawn hairstyle: (image array RGB or RGBA uint8, labels uint8, truth dict)."""
     if style not in STYLES:
         raise ValueError(f"style must be one of {STYLES}, got {style!r}")
     rng = np.random.default_rng(seed)
     if hair is None:
-        hair = rng.choice(["normal", "normal", "normal", "black", "pale"]) if style == "cel" else "normal"
+        hair = (
+            rng.choice(["normal", "normal", "normal", "black", "pale"])
+            if style == "cel"
+            else "normal"
+        )
     if bold is None:
         bold = bool(rng.random() < 0.3) and style != "sketch"
     if zoom is None:
@@ -204,7 +216,9 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
         lab = len(regions) + 1
         shift = (int(rng.uniform(-6, 6) * SS), int(rng.uniform(3, 8) * SS * rng.choice([-1, 1])))
         paint(m, fill, lab, shadow, shift)
-        regions.append({"label": lab, "kind": kind, "tips": tips, "root": root, "children": children})
+        regions.append(
+            {"label": lab, "kind": kind, "tips": tips, "root": root, "children": children}
+        )
 
     n_locks = int(rng.integers(3, 9))
     # Back locks hang from the sides of the head behind the face.
@@ -214,12 +228,23 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
         ang = rng.uniform(0.1, 0.9)
         root = head_c + np.array([side * rx * np.cos(ang) * 0.9, -ry * np.sin(ang) * 0.5])
         direction = np.array([side * rng.uniform(0.1, 0.6), 1.0])
-        add_lock("lock", root, direction, ry * rng.uniform(1.6, 2.6), rx * rng.uniform(0.3, 0.5),
-                 int(rng.choice([1, 1, 2, 3])))
+        add_lock(
+            "lock",
+            root,
+            direction,
+            ry * rng.uniform(1.6, 2.6),
+            rx * rng.uniform(0.3, 0.5),
+            int(rng.choice([1, 1, 2, 3])),
+        )
     # Face, neck, eyes: not hair (label 0), but they occlude the back locks.
     neck = np.zeros((S, S), np.uint8)
     nw = rx * rng.uniform(0.35, 0.5)
-    _fill(neck, np.array([[cx - nw, cy], [cx + nw, cy], [cx + nw * 1.1, size * 1.2], [cx - nw * 1.1, size * 1.2]]))
+    _fill(
+        neck,
+        np.array(
+            [[cx - nw, cy], [cx + nw, cy], [cx + nw * 1.1, size * 1.2], [cx - nw * 1.1, size * 1.2]]
+        ),
+    )
     face = np.zeros((S, S), np.uint8)
     cv2.ellipse(face, (int(cx * SS), int(cy * SS)), (int(rx * SS), int(ry * SS)), 0, 0, 360, 1, -1)
     for m in (neck, face):
@@ -232,7 +257,16 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
     for sx in (-1, 1):
         eye = np.zeros((S, S), np.uint8)
         ex, ey = cx + sx * rx * 0.42, cy + ry * 0.15
-        cv2.ellipse(eye, (int(ex * SS), int(ey * SS)), (int(rx * 0.16 * SS), int(ry * 0.12 * SS)), 0, 0, 360, 1, -1)
+        cv2.ellipse(
+            eye,
+            (int(ex * SS), int(ey * SS)),
+            (int(rx * 0.16 * SS), int(ry * 0.12 * SS)),
+            0,
+            0,
+            360,
+            1,
+            -1,
+        )
         e = eye.astype(bool)
         canvas[e] = (np.array([250, 250, 250]) if coloured else paper).astype(np.uint8)
         if alpha is not None:
@@ -245,23 +279,46 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
     # Cap: the skull's hair, over the top of the face, its lower edge across the forehead.
     top = np.linspace(np.pi, 2 * np.pi, 30)
     vol = rng.uniform(1.08, 1.25)
-    arc = np.stack([cx + rx * vol * np.cos(top), cy + ry * vol * np.sin(top) * rng.uniform(0.95, 1.1)], 1)
+    arc = np.stack(
+        [cx + rx * vol * np.cos(top), cy + ry * vol * np.sin(top) * rng.uniform(0.95, 1.1)], 1
+    )
     fringe_y = cy - ry * rng.uniform(0.15, 0.45)
     side_y = cy + ry * rng.uniform(-0.1, 0.3)
-    edge = np.stack([np.linspace(cx + rx * vol, cx - rx * vol, 9),
-                     np.concatenate([[side_y], fringe_y + rng.uniform(-0.08, 0.08, 7) * ry, [side_y]])], 1)
+    edge = np.stack(
+        [
+            np.linspace(cx + rx * vol, cx - rx * vol, 9),
+            np.concatenate([[side_y], fringe_y + rng.uniform(-0.08, 0.08, 7) * ry, [side_y]]),
+        ],
+        1,
+    )
     cap = np.zeros((S, S), np.uint8)
     _fill(cap, np.concatenate([arc, edge], 0))
     lab = len(regions) + 1
-    paint(cap.astype(bool), fill, lab, shadow, (int(-rng.uniform(3, 8) * SS), int(rng.uniform(-5, 5) * SS)))
-    regions.append({"label": lab, "kind": "cap", "tips": np.zeros((0, 2)), "root": head_c - [0, ry], "children": 0})
+    paint(
+        cap.astype(bool),
+        fill,
+        lab,
+        shadow,
+        (int(-rng.uniform(3, 8) * SS), int(rng.uniform(-5, 5) * SS)),
+    )
+    regions.append(
+        {
+            "label": lab,
+            "kind": "cap",
+            "tips": np.zeros((0, 2)),
+            "root": head_c - [0, ry],
+            "children": 0,
+        }
+    )
     # Front locks: side locks from the temples, bangs from the fringe.
     n_front = max(1, n_locks - n_back)
-    for i in range(n_front):
+    for _i in range(n_front):
         kind = rng.choice(["side", "bang", "bang"])
         if kind == "side":
             side = rng.choice([-1, 1])
-            root = np.array([cx + side * rx * rng.uniform(0.75, 1.05), side_y - ry * rng.uniform(0.2, 0.5)])
+            root = np.array(
+                [cx + side * rx * rng.uniform(0.75, 1.05), side_y - ry * rng.uniform(0.2, 0.5)]
+            )
             direction = np.array([side * rng.uniform(-0.1, 0.5), 1.0])
             length = ry * rng.uniform(1.0, 2.2)
             width = rx * rng.uniform(0.22, 0.4)
@@ -299,24 +356,40 @@ def make_frame(seed: int, style: str = "cel", size: int = 384, hair: str | None 
         new = len(out_regions) + 1
         remap[r["label"]] = new
         tips = r["tips"]
-        vis = all(
-            0 <= t[0] < size and 0 <= t[1] < size and lab1[int(t[1]), int(t[0])] == r["label"]
-            or (0 <= t[0] < size and 0 <= t[1] < size and _near_label(lab1, t, r["label"]))
-            for t in tips
-        ) and len(tips) > 0
-        out_regions.append({
-            "label": new, "kind": "cap" if r["kind"] == "cap" else "lock",
-            "depth": new - 1, "children": int(r["children"]),
-            "tips": [[round(float(x), 2), round(float(y), 2)] for x, y in tips],
-            "root": [round(float(r["root"][0]), 2), round(float(r["root"][1]), 2)],
-            "tips_visible": bool(vis), "area": int(areas[r["label"]]),
-        })
+        vis = (
+            all(
+                0 <= t[0] < size
+                and 0 <= t[1] < size
+                and lab1[int(t[1]), int(t[0])] == r["label"]
+                or (0 <= t[0] < size and 0 <= t[1] < size and _near_label(lab1, t, r["label"]))
+                for t in tips
+            )
+            and len(tips) > 0
+        )
+        out_regions.append(
+            {
+                "label": new,
+                "kind": "cap" if r["kind"] == "cap" else "lock",
+                "depth": new - 1,
+                "children": int(r["children"]),
+                "tips": [[round(float(x), 2), round(float(y), 2)] for x, y in tips],
+                "root": [round(float(r["root"][0]), 2), round(float(r["root"][1]), 2)],
+                "tips_visible": bool(vis),
+                "area": int(areas[r["label"]]),
+            }
+        )
     lab1 = remap[lab1].astype(np.uint8)
     face_xy = [round(float(cx), 1), round(float(cy + ry * 0.45), 1)]
     truth = {
-        "format": "hairfit.hairstyle-truth/1", "seed": int(seed), "style": style,
-        "hair": str(hair), "bold": bool(bold), "zoom": round(float(zoom), 3), "size": size,
-        "face": face_xy, "regions": out_regions,
+        "format": "hairfit.hairstyle-truth/1",
+        "seed": int(seed),
+        "style": style,
+        "hair": str(hair),
+        "bold": bool(bold),
+        "zoom": round(float(zoom), 3),
+        "size": size,
+        "face": face_xy,
+        "regions": out_regions,
     }
     return img, lab1, truth
 
@@ -348,13 +421,18 @@ def write_frame(folder: Path, name: str, img, labels, truth, jpeg: int | None = 
 
 # The shipped sample set: (name, seed, style, options). Held-out checks use other seeds.
 SAMPLES = [
-    ("cel_000", 1000, "cel", {}), ("cel_001", 1001, "cel", {"hair": "black"}),
-    ("cel_002", 1002, "cel", {"hair": "pale"}), ("cel_003", 1003, "cel", {"bold": True, "jpeg": 85}),
+    ("cel_000", 1000, "cel", {}),
+    ("cel_001", 1001, "cel", {"hair": "black"}),
+    ("cel_002", 1002, "cel", {"hair": "pale"}),
+    ("cel_003", 1003, "cel", {"bold": True, "jpeg": 85}),
     ("cel_004", 1004, "cel", {"zoom": 1.45, "jpeg": 90}),
-    ("lineart_000", 2000, "lineart", {}), ("lineart_001", 2001, "lineart", {"bold": True}),
+    ("lineart_000", 2000, "lineart", {}),
+    ("lineart_001", 2001, "lineart", {"bold": True}),
     ("lineart_002", 2002, "lineart", {"zoom": 1.4}),
-    ("lineart_alpha_000", 3000, "lineart_alpha", {}), ("lineart_alpha_001", 3001, "lineart_alpha", {}),
-    ("sketch_000", 4000, "sketch", {}), ("sketch_001", 4001, "sketch", {}),
+    ("lineart_alpha_000", 3000, "lineart_alpha", {}),
+    ("lineart_alpha_001", 3001, "lineart_alpha", {}),
+    ("sketch_000", 4000, "sketch", {}),
+    ("sketch_001", 4001, "sketch", {}),
     ("sketch_002", 4002, "sketch", {"zoom": 1.3}),
 ]
 

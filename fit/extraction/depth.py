@@ -1,11 +1,4 @@
-"""Depth order of drawn regions from T-junctions, as a DAG (`hairstyle.md`, "Depth from T-junctions").
-
-Where one outline ends on another, the line that runs through the junction is the nearer
-region's outline: of the three region boundaries meeting there, the two that continue each
-other (opposite directions) share the nearer region. Votes are summed over every junction
-between two regions; the net votes form a directed graph whose cycles are broken by
-dropping the weakest edges, and a topological sort gives the order.
-"""
+"""Depth order of drawn regions from T-junctions, as a DAG (`hairstyle.md`, "Depth from T-junctions")."""
 
 from __future__ import annotations
 
@@ -34,6 +27,10 @@ def boundary_points(labels: np.ndarray):
 
 def junction_votes(labels: np.ndarray, radius: float, relevant: np.ndarray) -> dict:
     """Votes ``{(near, far): weight}`` read from the T-junctions of a label image.
+
+    Where one outline ends on another, the line that runs through the junction is the
+    nearer region's outline: of the region boundaries meeting there, the two that continue
+    each other (opposite directions out of the junction) share the nearer region.
 
     Args:
         labels: ``(H, W)`` int label image (every pixel labelled).

@@ -54,8 +54,12 @@ def touching_pairs(labels: np.ndarray, reach: int = 2) -> set[tuple[int, int]]:
     return pairs
 
 
-def score(truth_labels: np.ndarray, truth_regions: list[dict], pred_labels: np.ndarray,
-          pred_regions: list[dict]) -> dict:
+def score(
+    truth_labels: np.ndarray,
+    truth_regions: list[dict],
+    pred_labels: np.ndarray,
+    pred_regions: list[dict],
+) -> dict:
     """Per-frame scores.
 
     Args:
@@ -143,9 +147,16 @@ def rasterise_locks(path) -> tuple[np.ndarray, list[dict], dict]:
         if clip_all is not None:
             m &= clip_all
         labels[m] = i
-        regions.append({"label": i, "kind": lock.get("kind", "lock"), "depth": lock["depth"],
-                        "children": lock.get("children", 1),
-                        "tips_visible": lock.get("tips_visible", True), "name": lock.get("name", "")})
+        regions.append(
+            {
+                "label": i,
+                "kind": lock.get("kind", "lock"),
+                "depth": lock["depth"],
+                "children": lock.get("children", 1),
+                "tips_visible": lock.get("tips_visible", True),
+                "name": lock.get("name", ""),
+            }
+        )
     present = set(np.unique(labels).tolist())
     regions = [r for r in regions if r["label"] in present]
     return labels, regions, meta

@@ -39,7 +39,13 @@ GEN = _gen()
 def _run(seed, style, **options):
     img, labels, truth = GEN.make_frame(seed, style, **options)
     hs = segment_hairstyle(img, face=truth["face"])
-    return img, labels, truth, hs, score(labels, truth["regions"], hs.labels, hs.to_json()["regions"])
+    return (
+        img,
+        labels,
+        truth,
+        hs,
+        score(labels, truth["regions"], hs.labels, hs.to_json()["regions"]),
+    )
 
 
 # (style, seed, options): frames each test checks; the bars below hold on every one.
@@ -167,3 +173,14 @@ def test_real_drawings_at_the_measured_bar():
     hs = segment_hairstyle(REAL / meta["image"], face=meta["face"])
     m = match(labels, hs.labels)
     assert m[1][1] >= 0.9, m
+
+
+def test_without_a_face_click():
+    """Without a click the face is guessed (in colour: the largest region outside the hair's
+    colour family, the family with the most regions). Measured on this frame: hair IoU
+    0.93, lock IoU median 0.73 (with the click 0.9 and above: the face's own parts are
+    less well told from hair without it)."""
+    img, labels, truth = GEN.make_frame(7601, "cel")
+    hs = segment_hairstyle(img)
+    sc = score(labels, truth["regions"], hs.labels, hs.to_json()["regions"])
+    assert sc["hair_iou"] >= 0.9 and sc["median_iou"] >= 0.7, sc
