@@ -28,7 +28,9 @@ HELD_OUT_SEED = 90_000
 
 
 def _generator():
-    spec = importlib.util.spec_from_file_location("make_hairstyles", HAIRSTYLES / "make_hairstyles.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_hairstyles", HAIRSTYLES / "make_hairstyles.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -47,8 +49,11 @@ def _frames(quick: bool):
             seed = HELD_OUT_SEED + 100 * k + i
             img, labels, truth = gen.make_frame(seed, style)
             if style == "cel" and i % 2 == 1:  # JPEG, as drawn frames often are
-                ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
-                                       [cv2.IMWRITE_JPEG_QUALITY, 80 + 5 * (i % 4)])
+                ok, buf = cv2.imencode(
+                    ".jpg",
+                    cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
+                    [cv2.IMWRITE_JPEG_QUALITY, 80 + 5 * (i % 4)],
+                )
                 img = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
             yield style, "held-out", img, labels, truth
 
@@ -132,8 +137,17 @@ def bench_segment(quick: bool = False) -> dict:
 
 
 def _print(result: dict) -> None:
-    cols = ["frames", "lock_iou_median", "hair_iou_median", "hair_iou_worst", "depth_accuracy",
-            "count_within_one", "count_error_mean", "children_accuracy", "seconds_per_frame"]
+    cols = [
+        "frames",
+        "lock_iou_median",
+        "hair_iou_median",
+        "hair_iou_worst",
+        "depth_accuracy",
+        "count_within_one",
+        "count_error_mean",
+        "children_accuracy",
+        "seconds_per_frame",
+    ]
     short = ["n", "lockIoU", "hairIoU", "hairMin", "depth", "cnt±1", "cntErr", "child", "s/fr"]
     print(f"{'style/split':24s} " + " ".join(f"{c:>8s}" for c in short))
     for name, row in result["styles"].items():

@@ -284,6 +284,9 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
             relevant[i] = False
         votes = {k: v for k, v in votes.items() if relevant[k[0]] and relevant[k[1]]}
 
+    if cap is not None and face_rc is not None:
+        _back_or_front(labels, votes, hair_ids, cap, int(labels[face_rc]), s)
+
     def tie(i):
         return (0 if i == cap else 1, -area[i])
 
@@ -336,6 +339,27 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
 # How much a convexity vote counts against a T-junction vote, for a pair that has no
 # T-junction vote (on generated frames convexity misleads beside thin slivers).
 C_WEIGHT = 0.5
+
+
+# Weight of the face's word on a lock the cap has no vote with (`_back_or_front`).
+_FACE_HINT = 0.2
+
+
+def _back_or_front(labels, votes, hair_ids, cap, face, s):
+    """Order a lock against the cap where no junction between them does: a lock the face
+    covers is a back lock (behind the cap), one that covers the face hangs in front."""
+    relevant = np.zeros(int(labels.max()) + 1, bool)
+    relevant[hair_ids] = True
+    relevant[face] = True
+    fv = junction_votes(labels, 5.0 * s, relevant)
+    for i in hair_ids:
+        if i == cap or (i, cap) in votes or (cap, i) in votes:
+            continue
+        net = fv.get((face, i), 0.0) - fv.get((i, face), 0.0)
+        if net > 0:
+            votes[(cap, i)] = _FACE_HINT
+        elif net < 0:
+            votes[(i, cap)] = _FACE_HINT
 
 
 def _votes(labels, relevant, s):
