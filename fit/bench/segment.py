@@ -108,6 +108,46 @@ def bench_real() -> dict:
     return out
 
 
+# The issue's independent check, rebuilt on frames of this generator: 4 cel, 4 line art, 4
+# sketch at 384² with 4-9 locks and a face click, seeds from here on (never tuned on).
+ACCEPTANCE_SEED = 95_000
+
+
+def bench_acceptance() -> dict:
+    """The issue's acceptance figures on 12 fresh frames (see `ACCEPTANCE_SEED`)."""
+    from fit.extraction.segment import segment_hairstyle
+    from fit.extraction.segment_metrics import score
+
+    gen = _generator()
+    rows = []
+    for k, style in enumerate(("cel", "lineart", "sketch")):
+        seed, got = ACCEPTANCE_SEED + 1000 * k, 0
+        while got < 4:
+            img, labels, truth = gen.make_frame(seed, style)
+            seed += 1
+            if not 4 <= len(truth["regions"]) <= 9:
+                continue
+            got += 1
+            t0 = time.perf_counter()
+            hs = segment_hairstyle(img, face=truth["face"])
+            sc = score(labels, truth["regions"], hs.labels, hs.to_json()["regions"])
+            sc["seconds"] = time.perf_counter() - t0
+            rows.append(sc)
+    ious = [v for r in rows for v in r["lock_ious"]]
+    hair = [r["hair_iou"] for r in rows]
+    dp = sum(r["depth_pairs"] for r in rows)
+    ct = sum(r["children_total"] for r in rows)
+    return {
+        "count_within_one": f"{sum(abs(r['count_error']) <= 1 for r in rows)}/12 (bar 9/12)",
+        "lock_iou_median": f"{np.median(ious):.3f} (bar 0.85)",
+        "hair_iou_worst": f"{min(hair):.3f} (bar 0.90)",
+        "hair_iou_median": f"{np.median(hair):.3f} (bar 0.94)",
+        "depth_accuracy": f"{sum(r['depth_right'] for r in rows) / max(dp, 1):.3f} (bar 0.80)",
+        "children_accuracy": f"{sum(r['children_right'] for r in rows) / max(ct, 1):.3f} (bar 0.70)",
+        "seconds_per_frame_max": f"{max(r['seconds'] for r in rows):.2f} in-process",
+    }
+
+
 def bench_segment(quick: bool = False) -> dict:
     """Per-style tables (shipped and held-out frames apart, and together) and the real drawings."""
     from fit.extraction.segment import segment_hairstyle
@@ -133,7 +173,7 @@ def bench_segment(quick: bool = False) -> dict:
                 table[f"{style}/{split}"] = _summary(rows[(style, split)])
     all_rows = [r for v in rows.values() for r in v]
     table["all"] = _summary(all_rows)
-    return {"styles": table, "real": bench_real()}
+    return {"styles": table, "real": bench_real(), "acceptance": bench_acceptance()}
 
 
 def _print(result: dict) -> None:
@@ -154,6 +194,8 @@ def _print(result: dict) -> None:
         print(f"{name:24s} " + " ".join(f"{str(row[c]):>8s}" for c in cols))
     for name, row in result["real"].items():
         print(f"real {name}: {row}")
+    for name, value in result["acceptance"].items():
+        print(f"acceptance {name}: {value}")
 
 
 if __name__ == "__main__":
