@@ -319,7 +319,12 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     out = lut[small]
     dtype = np.uint8 if len(lock_ids) <= 255 else np.uint16
     out = out.astype(dtype)
-    if face is not None:
+    # The head's centre: under the cap's middle (the skull), else near the face click.
+    cap_mask = out == new_label[cap] if cap in new_label else None
+    if cap_mask is not None and cap_mask.any():
+        yy, xx = np.nonzero(cap_mask)
+        centre = np.array([xx.mean() + 0.5, yy.max() + 0.5])
+    elif face is not None:
         centre = np.array([fx, fy])
     else:
         yy, xx = np.nonzero(out > 0)
@@ -330,7 +335,9 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
         if not m.any():
             continue
         kind = "cap" if lab == cap else "lock"
-        regions.append(_describe(m, new_label[lab], kind, depth[lab], centre, len(pieces[lab])))
+        regions.append(
+            _describe(m, new_label[lab], kind, depth[lab], centre, len(pieces[lab]), cap_mask)
+        )
     nearer = [(new_label[a], new_label[b]) for (a, b) in kept]
     face_xy = (fx, fy) if face is not None else None
     return Hairstyle2D(labels=out, regions=regions, size=(h, w), nearer=nearer, face=face_xy)
@@ -376,7 +383,7 @@ def _votes(labels, relevant, s):
 _ROOT_CORNER_WIDTHS = 1.0
 
 
-def _describe(mask, label, kind, depth, centre, n_pieces) -> Region:
+def _describe(mask, label, kind, depth, centre, n_pieces, cap_mask=None) -> Region:
     """Root, tips and children of one region from its skeleton."""
     whole = mask
     if n_pieces > 1:
@@ -401,8 +408,19 @@ def _describe(mask, label, kind, depth, centre, n_pieces) -> Region:
                 )
             whole = mask | bridge.astype(bool)
     yy, xx = np.nonzero(mask)
-    k = int(np.argmin((xx + 0.5 - centre[0]) ** 2 + (yy + 0.5 - centre[1]) ** 2))
-    root = (float(xx[k]) + 0.5, float(yy[k]) + 0.5)
+    # The root: where the lock meets the cap (the middle of their shared border), else
+    # its point nearest the head's centre (it leaves under another lock toward the head).
+    touch = None
+    if cap_mask is not None and kind != "cap":
+        near_cap = cv2.dilate(cap_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        touch = np.argwhere(mask & near_cap)
+    if touch is not None and len(touch) >= 3:
+        mid = touch.mean(0)
+        k = int(np.argmin(((touch - mid) ** 2).sum(1)))
+        root = (float(touch[k][1]) + 0.5, float(touch[k][0]) + 0.5)
+    else:
+        k = int(np.argmin((xx + 0.5 - centre[0]) ** 2 + (yy + 0.5 - centre[1]) ** 2))
+        root = (float(xx[k]) + 0.5, float(yy[k]) + 0.5)
     if kind == "cap":
         return Region(label, kind, mask, depth, 0, root, [], n_pieces)
     try:
