@@ -217,7 +217,7 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         ]
         if behind:
             continue  # something hair is behind it: a lock
-        if cap is not None and cont_cap[i] > 0 and net.get((cap, i), 0.0) <= _FACE_PIECE_MARGIN:
-            continue  # hangs from the cap, not shown to be under it: a bang
+        if cap is not None and cont_cap[i] > 0:
+            continue  # hangs from the cap: a bang (junction votes with the cap are unsure)
         hair_ids.remove(i)
         relevant[i] = False
