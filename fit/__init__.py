@@ -5,8 +5,12 @@ results out; files written only where an `out` is given):
 
 - `load_frame(image)` → `Frame`: a drawn frame, alpha composited onto white.
 - `extract_lock(image, seed=…)` → `Target`: one lock's mask, contour, tips, root, children.
+- `segment_hairstyle(image, face=…)` → `Hairstyle2D`: a drawn hair mass split into its
+  locks (`Region`s: mask, kind, depth, children, root, tips) and a label image.
 - `fit_frames(frames, seed=…)` → `FitFrames`: one lock fitted through frames, as keyframes
   (`SolveSettings` and `Stage` to set the solve up in full).
+- `fit_hairstyle(frames, face=…)` → `FitHairstyle`: every lock of a drawn hairstyle a
+  bundle, on a head ellipsoid, tracked through the frames.
 - `score(keyframes, frames, masks=…)`: IoU, boundary F, chamfer, Hausdorff per frame.
 - `render(keyframes)` → RGBA frames; `preview(keyframes, out=…)` writes GIF/MP4/PNGs.
 - `export(keyframes, out, format="glb"|"obj")`: glTF 2.0 with morph targets, or OBJ.
@@ -32,8 +36,13 @@ _PUBLIC = {
     "Frame": "fit.extraction.frame",
     "extract_lock": "fit.extraction.lock",
     "Target": "fit.extraction.target",
+    "segment_hairstyle": "fit.extraction.segment",
+    "Hairstyle2D": "fit.extraction.segment",
+    "Region": "fit.extraction.segment",
     "fit_frames": "fit.api",
     "FitFrames": "fit.api",
+    "fit_hairstyle": "fit.solving.hairstyle",
+    "FitHairstyle": "fit.solving.hairstyle",
     "FrameReport": "fit.solving.sequence",
     "SolveSettings": "fit.solving.settings",
     "Stage": "fit.solving.settings",
@@ -58,8 +67,13 @@ __all__ = [
     "Frame",
     "extract_lock",
     "Target",
+    "segment_hairstyle",
+    "Hairstyle2D",
+    "Region",
     "fit_frames",
     "FitFrames",
+    "fit_hairstyle",
+    "FitHairstyle",
     "FrameReport",
     "SolveSettings",
     "Stage",
@@ -82,6 +96,7 @@ if TYPE_CHECKING:
     from fit.api import FitFrames, export, fit_frames, preview, render, score
     from fit.extraction.frame import Frame, load_frame
     from fit.extraction.lock import extract_lock
+    from fit.extraction.segment import Hairstyle2D, Region, segment_hairstyle
     from fit.extraction.target import Target
     from fit.io.keyframes import (
         Bundle,
@@ -93,6 +108,7 @@ if TYPE_CHECKING:
         save_keyframes,
     )
     from fit.io.masks import read_mask, save_mask
+    from fit.solving.hairstyle import FitHairstyle, fit_hairstyle
     from fit.solving.sequence import FrameReport
     from fit.solving.settings import SolveSettings, Stage
 

@@ -116,6 +116,51 @@ def extract(
 
 
 @app.command()
+def segment(
+    frame: str = typer.Argument(..., help="the drawn frame (PNG, JPEG, WebP; RGB, RGBA or grey)"),
+    face: str | None = typer.Option(
+        None, "--face", help="X,Y: a pixel on the face, to tell skin from hair"
+    ),
+    out: str | None = typer.Option(
+        None, "--out", help="write the label image here (8-bit PNG; 16-bit above 255 regions)"
+    ),
+    overlay: str | None = typer.Option(
+        None, "--overlay", help="write a picture of the locks over the drawing here (PNG)"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Split a drawn hair mass into its locks: labels, depth order, children, roots, tips."""
+    from fit.extraction.segment import draw_overlay, segment_hairstyle, write_labels
+    from fit.io.atomic import atomic_write_bytes
+    from fit.rendering.preview import png_bytes
+
+    # The segment contract: bad input is one line and exit code 1, nothing written.
+    try:
+        for path in (out, overlay):
+            if path is not None and not path.lower().endswith(".png"):
+                raise HairfitError(f"{path}: --out and --overlay write PNG files (.png)")
+        hairstyle = segment_hairstyle(frame, face=parse_xy(face, "--face") if face else None)
+    except HairfitError as error:
+        raise HairfitError(str(error), exit_code=1) from None
+    if out is not None:
+        write_labels(out, hairstyle)
+    if overlay is not None:
+        from fit.extraction.frame import load_frame
+
+        atomic_write_bytes(overlay, png_bytes(draw_overlay(load_frame(frame).rgb, hairstyle)))
+    if json_out:
+        emit_json(hairstyle.to_json())
+    else:
+        locks = [r for r in hairstyle.regions if r.kind == "lock"]
+        typer.echo(
+            f"{frame}: {len(locks)} lock(s)"
+            + (", a cap" if any(r.kind == "cap" for r in hairstyle.regions) else "")
+            + (f"; labels written to {out}" if out else "")
+            + (f"; overlay written to {overlay}" if overlay else "")
+        )
+
+
+@app.command()
 def fit(
     frames: list[str] = typer.Argument(..., help="the drawn frames, in order (one keyframe each)"),
     seed: str | None = typer.Option(
@@ -125,6 +170,9 @@ def fit(
         None,
         "--masks",
         help="the lock's masks, one per frame (8-bit, lock white), instead of --seed",
+    ),
+    face: str | None = typer.Option(
+        None, "--face", help="X,Y: a pixel on the face (whole hairstyles: no --seed or --masks)"
     ),
     root: str | None = typer.Option(None, "--root", help="X,Y: where the lock meets the head"),
     children: str | None = typer.Option(
@@ -164,13 +212,34 @@ def fit(
     ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
-    """Fit the bundle to drawn frames: one keyframe per frame, each warm-started from the last."""
+    """Fit drawn frames: the lock under --seed (or --masks), or without them the whole
+    hairstyle (every lock a bundle, on a head); one keyframe per frame, warm-started."""
     from pathlib import Path
 
     from tqdm import tqdm
 
     from fit.api import fit_frames
 
+    if seed is None and not masks:
+        asked = {
+            "--children": children is not None,
+            "--init": init is not None,
+            "--root": root is not None,
+            "--line-width": line_width != 0.0,
+            "--line-outside": line_outside,
+            "--thorough": thorough,
+            "--solver": solver != "bfgs",
+        }
+        given = [flag for flag, yes in asked.items() if yes]
+        if given:
+            raise HairfitError(
+                f"{given[0]} is for one lock (--seed or --masks); a whole hairstyle is fitted "
+                "with the hairstyle's own settings"
+            )
+        _fit_hairstyle(list(frames), face, out, resume, json_out)
+        return
+    if face is not None:
+        raise HairfitError("--face is for whole hairstyles: leave out --seed and --masks")
     bar = tqdm(total=len(frames), desc="fit", unit="frame", file=sys.stderr, disable=None)
 
     def on_frame(report):
@@ -214,6 +283,47 @@ def fit(
         typer.echo(
             f"wrote {len(bundle.keyframes)} keyframe(s), q = {bundle.topology.children}, to {out}"
         )
+
+
+def _fit_hairstyle(
+    frames: list[str], face: str | None, out: str, resume: bool, json_out: bool
+) -> None:
+    """`hairfit fit` without a lock: segment each frame, fit every lock on a head."""
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from fit.solving.hairstyle import fit_hairstyle
+
+    bar = tqdm(total=len(frames), desc="hairstyle", unit="frame", file=sys.stderr, disable=None)
+
+    def on_progress(report):
+        bar.update(1)
+        bar.set_postfix_str(f"{Path(report.frame).name} hair IoU {report.hair_iou:.3f}")
+
+    try:
+        result = fit_hairstyle(
+            frames,
+            face=parse_xy(face, "--face") if face is not None else None,
+            out=out,
+            resume=resume,
+            on_progress=on_progress,
+        )
+    finally:
+        bar.close()
+    if json_out:
+        emit_json({"out": out, **result.as_json()})
+        return
+    for r in result.reports:
+        locks = [row for row in r.as_dict()["locks"] if row.get("kind") == "lock"]
+        ious = sorted(row["iou"] for row in locks)
+        median = ious[len(ious) // 2] if ious else float("nan")
+        typer.echo(
+            f"{r.frame}: {len(locks)} lock(s), lock IoU median {median:.3f}, "
+            f"hair IoU {r.hair_iou:.3f}, {r.seconds:.1f} s"
+        )
+    bundles = result.keyframes.bundles
+    typer.echo(f"wrote {len(result.reports)} keyframe(s) of {len(bundles)} bundles to {out}")
 
 
 @app.command()

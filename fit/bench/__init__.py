@@ -20,6 +20,8 @@ BENCHES = {
     "preview": "fit.bench.preview:bench_preview",
     "fit": "fit.bench.fitting:bench_fit",
     "recovery": "fit.bench.accuracy:bench_recovery",
+    "segment": "fit.bench.segment:bench_segment",
+    "hairstyle": "fit.bench.hairstyle:bench_hairstyle",
 }
 """Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min)."""
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 from skimage.segmentation import watershed
 
-from fit.extract import MAX_GAP_PX, MAX_LINE_PX, _gap_links, _pocket_markers
+from fit.extraction.regions import MAX_GAP_PX, MAX_LINE_PX, _gap_links, _pocket_markers
 
 
 def _lab(rgb: np.ndarray) -> np.ndarray:

@@ -13,11 +13,12 @@ from PIL import Image
 from scipy import ndimage as ndi
 
 from fit.errors import HairfitError
-from fit.extract import MIN_SIDE, Frame, load_frame, target_from_mask
 from fit.extraction.depth import convexity_votes, junction_votes, order_from_votes
+from fit.extraction.frame import MIN_SIDE, Frame, load_frame
 from fit.extraction.hair import _MIN_LOCK_SHARE, _classify, _drop_face_pieces, _guess_face
 from fit.extraction.ink import _adjacency, _centroids, _lab, _merge_necks, _regions
 from fit.extraction.pieces import _joins
+from fit.extraction.target import target_from_mask
 
 
 @dataclass(frozen=True, eq=False)

@@ -41,14 +41,22 @@ from fit.solving.head import (
 from fit.solving.settings import SolveSettings, Stage
 
 HAIRSTYLE_SETTINGS = SolveSettings(
-    stages=(Stage(128, 0.3, 40), Stage(256, 0.02, 80)),
+    stages=(Stage(128, 0.3, 60), Stage(256, 0.02, 250)),
     starts=((0.0, 0.0), (0.4, 0.0)),
 )
-"""The default per-lock solve: short (a 384² frame of up to 9 locks in ~a minute on 2 CPU
-cores), two `(β, u)` starts instead of five."""
+"""The default per-lock solve: short, two `(β, u)` starts instead of five. On 384² truth
+frames (2 shared CPU cores, compiles cached) 250 steps at 256² gave a lock IoU median
++0.05 over 80 steps for ~1.6× the time; 500 steps gained ~0.01 more for 2× again."""
 MATCH_IOU = 0.05
 """Least IoU of a region with a previous bundle's painted part for them to be matched."""
 MAX_CHILDREN = 4
+CAP_HALVES = ("cap_left", "cap_right")
+"""The cap is two unsplit bundles of `kind="cap"`, one each side of the crown, each rooted
+there and hanging to its temple (a quarter of a dome is a thick, bent, tapered tube; one
+tube, or one fanning into children, fitted the dome's outline looser)."""
+MIN_CAP_HALF_PX = 30
+MIN_LOCK_PX = 20
+"""A lock region smaller than this (pixels) gets no bundle: too small to fit a guide to."""
 
 
 # ------------------------------------------------------------------ segmentation records
@@ -99,9 +107,7 @@ def hairstyle_from_truth(labels_png, truth_json, size: int | None = None) -> Tru
     f = 1.0
     if size is not None and size != max(h, w):
         f = size / max(h, w)
-        labels = cv2.resize(
-            labels, (round(w * f), round(h * f)), interpolation=cv2.INTER_NEAREST
-        )
+        labels = cv2.resize(labels, (round(w * f), round(h * f)), interpolation=cv2.INTER_NEAREST)
     return _record(labels, truth["regions"], truth.get("face"), f)
 
 
@@ -168,9 +174,13 @@ class FitHairstyle:
     def as_json(self) -> dict:
         """The object `hairfit fit --json` prints for a hairstyle."""
         return {
-            "bundles": [{"name": b.name, "kind": b.kind, "children": b.topology.children}
-                        for b in self.keyframes.bundles],  # fmt: skip
-            "head": None if self.keyframes.head is None else {
+            "bundles": [
+                {"name": b.name, "kind": b.kind, "children": b.topology.children}
+                for b in self.keyframes.bundles
+            ],  # fmt: skip
+            "head": None
+            if self.keyframes.head is None
+            else {
                 "center": [round(v, 5) for v in self.keyframes.head.center],
                 "radii": [round(v, 5) for v in self.keyframes.head.radii],
             },  # fmt: skip
@@ -209,7 +219,7 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int):
     from fit.solving.sequence import _params_of_keyframe
     from fit.solving.solve import fit_frame
 
-    target = target_from_mask(region.mask, root=tuple(region.root))
+    target = target_from_mask(region.mask, root=_root_on(region))
     hidden = settings.line.hidden_gap
     if track is None:
         guess = first_guess(target, camera, children=q, hidden_gap=hidden)
@@ -239,6 +249,37 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int):
     return topology, shape, keyframe, result
 
 
+def _root_on(region) -> tuple[float, float]:
+    """The region's root, moved onto its visible mask where it lies off it (a back lock's
+    root hidden behind the face): the nearest visible pixel."""
+    mask = np.asarray(region.mask, bool)
+    rows, cols = np.nonzero(mask)
+    x, y = region.root
+    ix, iy = int(np.clip(x, 0, mask.shape[1] - 1)), int(np.clip(y, 0, mask.shape[0] - 1))
+    if mask[iy, ix]:
+        return float(x), float(y)
+    k = int(np.argmin((cols + 0.5 - x) ** 2 + (rows + 0.5 - y) ** 2))
+    return float(cols[k]) + 0.5, float(rows[k]) + 0.5
+
+
+def _cap_halves(cap) -> list:
+    """The cap region cut at its crown (the top row's middle) into a left and a right
+    region, each rooted at the crown (None for a half under `MIN_CAP_HALF_PX`)."""
+    rows, cols = np.nonzero(cap.mask)
+    top = rows.min()
+    crown_x = float(np.median(cols[rows <= top + 2])) + 0.5
+    xs = np.arange(cap.mask.shape[1])[None, :] + 0.5
+    out = []
+    for side in (xs < crown_x, xs >= crown_x):
+        half = cap.mask & side
+        if half.sum() < MIN_CAP_HALF_PX:
+            out.append(None)
+            continue
+        out.append(TruthRegion(cap.label, "cap", half, int(cap.depth), 0,
+                               (crown_x, float(top) + 0.5), []))  # fmt: skip
+    return out
+
+
 def _match(previous: dict[str, np.ndarray], regions: list) -> dict[int, str]:
     """Region index → bundle name: Hungarian on the IoU of the regions with the previous
     frame's painted parts (`MATCH_IOU` at least)."""
@@ -266,12 +307,6 @@ def _painted(tracks: list[_Track], keyframes: list[Keyframe], camera: Camera):
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return float(np.logical_and(a, b).sum() / union) if union else 1.0
-
-
-def _image(frame) -> np.ndarray:
-    from fit.extraction.frame import load_frame
-
-    return load_frame(frame).rgb
 
 
 def _default_segment(image, face=None):
@@ -332,7 +367,9 @@ def fit_hairstyle(
         for b in existing.bundles:
             tracks[b.name] = _Track(b.name, b.kind, b.topology, (b.a, b.b, b.peak, b.exponent),
                                     list(b.keyframes))  # fmt: skip
-    kf_file = KeyframeFile(fps, camera, [tracks[n].bundle() for n in tracks], head) if camera else None
+    kf_file = (
+        KeyframeFile(fps, camera, [tracks[n].bundle() for n in tracks], head) if camera else None
+    )
     reports: list[HairstyleFrameReport] = []
     previous_parts: dict[str, np.ndarray] = {}
     if tracks and start_at:
@@ -348,7 +385,7 @@ def fit_hairstyle(
         hs = segmenter(image, k)
         h, w = hs.size
         caps = [r for r in hs.regions if r.kind == "cap"]
-        locks = [r for r in hs.regions if r.kind == "lock"]
+        locks = [r for r in hs.regions if r.kind == "lock" and r.mask.sum() >= MIN_LOCK_PX]
         cap_depth = min((r.depth for r in caps), default=-1)
         if camera is None:
             from fit.solving.init import frame_camera
@@ -357,35 +394,39 @@ def fit_hairstyle(
             camera = frame_camera((h, w), head_px.centre)
             head = head_in_world(head_px, camera)
         if tuple(camera.image_size) != (w, h):
-            raise HairfitError(f"{name}: the frame is {w}x{h}, the file's camera {camera.image_size}")
+            raise HairfitError(
+                f"{name}: the frame is {w}x{h}, the file's camera {camera.image_size}"
+            )
 
         matched = _match(previous_parts, locks)
-        cap_track = next((t for t in tracks.values() if t.kind == "cap"), None)
         work: list[tuple[object, _Track | None, str]] = []
         for i, r in enumerate(locks):
             work.append((r, tracks.get(matched[i]) if i in matched else None, "lock"))
         if caps:
-            cap = max(caps, key=lambda r: int(r.mask.sum()))
-            work.append((cap, cap_track, "cap"))
+            for half, tname in zip(_cap_halves(max(caps, key=lambda r: int(r.mask.sum()))),
+                                   CAP_HALVES, strict=True):  # fmt: skip
+                if half is not None:
+                    work.append((half, tracks.get(tname), tname))
         fitted: list[tuple[_Track, Keyframe]] = []
         new, seen = [], set()
         fit_iou: dict[str, float] = {}
         region_of: dict[str, object] = {}
         for region, track, kind in work:
-            q = 1 if kind == "cap" else int(np.clip(region.children, 1, MAX_CHILDREN))
+            cap = kind != "lock"
+            q = 1 if cap else int(np.clip(region.children, 1, MAX_CHILDREN))
             topology, shape, keyframe, result = _fit_region(region, camera, settings, track, q)
             keyframe = Keyframe(float(k), *[getattr(keyframe, f) for f in
                                  ("control_points", "sub_axes", "u", "ratios", "beta", "child_offsets")])  # fmt: skip
             if track is None:
                 n_locks = sum(1 for t in tracks.values() if t.kind == "lock")
-                tname = "cap" if kind == "cap" else f"lock_{n_locks + 1:02d}"
+                tname = kind if cap else f"lock_{n_locks + 1:02d}"
                 while tname in tracks:
                     tname += "_"
-                track = _Track(tname, kind, topology, shape, [])
+                track = _Track(tname, "cap" if cap else "lock", topology, shape, [])
                 tracks[tname] = track
                 new.append(tname)
             track.depth = int(region.depth)
-            track.side = "cap" if kind == "cap" else ("back" if region.depth < cap_depth else "front")
+            track.side = "cap" if cap else ("back" if region.depth < cap_depth else "front")
             fitted.append((track, keyframe))
             seen.add(track.name)
             fit_iou[track.name] = result.iou
@@ -422,10 +463,14 @@ def fit_hairstyle(
                    "fit_iou": round(float(fit_iou[t.name]), 5)}  # fmt: skip
             if t.kind == "lock":
                 p = plausibility(kf, head)  # type: ignore[arg-type]
-                row.update({key: (round(v, 4) if isinstance(v, float) else v) for key, v in p.items()})
+                row.update(
+                    {key: (round(v, 4) if isinstance(v, float) else v) for key, v in p.items()}
+                )
             lock_rows.append(row)
         hair_iou = _iou(labels > 0, np.asarray(hs.labels) > 0)
-        previous_parts = {t.name: labels == i + 1 for i, (t, _) in enumerate(fitted) if t.kind == "lock"}
+        previous_parts = {
+            t.name: labels == i + 1 for i, (t, _) in enumerate(fitted) if t.kind == "lock"
+        }
         kf_file = KeyframeFile(fps, camera, [t.bundle() for t in tracks.values()], head)  # type: ignore[arg-type]
         if out is not None:
             save_keyframes(out, kf_file)
@@ -449,7 +494,9 @@ PALETTE = (
 """One colour per bundle (the cap grey)."""
 
 
-def lock_colour_sheet(keyframes: KeyframeFile, frame_rgb: np.ndarray, frame: float | None = None) -> np.ndarray:
+def lock_colour_sheet(
+    keyframes: KeyframeFile, frame_rgb: np.ndarray, frame: float | None = None
+) -> np.ndarray:
     """`(H, 3W, 3)` uint8: the drawing; the fit from the drawing's view with each bundle in
     its own colour (the head ellipsoid's outline in grey); the same orbited 90° about the
     head's vertical axis (the side view, where depth errors show)."""
@@ -458,7 +505,6 @@ def lock_colour_sheet(keyframes: KeyframeFile, frame_rgb: np.ndarray, frame: flo
 
     frame = keyframes.frames[-1] if frame is None else frame
     meshes = keyframe_meshes(keyframes, frame)
-    alive = [b for b in keyframes.bundles if b.keyframes[0].frame <= frame]
     colour_of = {}
     locks = 0
     for b in keyframes.bundles:
@@ -469,7 +515,6 @@ def lock_colour_sheet(keyframes: KeyframeFile, frame_rgb: np.ndarray, frame: flo
             locks += 1
     for m, b in zip(meshes, keyframes.bundles, strict=True):
         m.colour = colour_of[b.name]
-    del alive
     camera = keyframes.camera
     w, h = camera.image_size
     pivot = np.asarray(keyframes.head.center if keyframes.head else (0.0, 0.0, 0.0))

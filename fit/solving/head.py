@@ -16,7 +16,7 @@ placed in depth afterwards, here, without changing what the camera sees:
 - `paint_far_first`: triangles filled far first through the camera (the painter's
   algorithm): which bundle each pixel shows, and the depth of what it shows.
 - `plausibility`: root at 0.85–1.15 of the normalised radius, 3D control polygon at most
-  1.5× its drawn (projected) length, no guide sample inside the head.
+  1.5× its drawn (projected) length; and whether a guide sample lies inside the head.
 """
 
 from __future__ import annotations
@@ -40,9 +40,17 @@ lock moved off the head) is pulled in to it (on the ellipsoid's equator there)."
 SLOPE = 0.9
 """The most a guide is lifted per unit of its drawn length to clear what it covers (keeps
 the 3D length within ~1.35× the drawn one); what it would need beyond that is not asked for."""
-ORDER_FROM = 0.12
+ORDER_FROM = 0.05
+ROOT_SHELL = (0.93, 1.1)
+"""The root's normalised radius may move within this (its guide's depth solve) to let a
+nearer lock that starts where a farther one does lie over it from the root on."""
 """Near its root (`t` below this) a lock is not lifted over what it covers: it starts on
 the head, under the hair there."""
+STEP_SLOPE = 1.0
+"""Each control-polygon step rises in depth at most this × its drawn length (a penalty)."""
+THICK = 0.3
+"""How much of its own half-depth (beyond what it shows) a bundle keeps in front of a
+farther one where it covers it."""
 GAP = 0.004
 """World units kept between a bundle's back and a farther bundle's front where they overlap."""
 CAP_DEPTH = 0.35
@@ -75,9 +83,9 @@ def head_ellipse_px(hairstyle, roots=None) -> HeadPx:
     """
     caps = [r for r in hairstyle.regions if r.kind == "cap" and r.mask.any()]
     locks = [r for r in hairstyle.regions if r.kind == "lock"]
-    roots = np.asarray(
-        roots if roots is not None else [r.root for r in locks], np.float64
-    ).reshape(-1, 2)
+    roots = np.asarray(roots if roots is not None else [r.root for r in locks], np.float64).reshape(
+        -1, 2
+    )
     face = getattr(hairstyle, "face", None)
     if caps:
         cap = np.logical_or.reduce([r.mask for r in caps])
@@ -234,37 +242,39 @@ def _basis(t: np.ndarray, c: int) -> np.ndarray:
 SAMPLES = 32
 
 
-def _solve_depths(z0: float, lower: np.ndarray, upper: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """The free depths `z_1..z_{c−1}`: least `Σ (z_i − z0)²` with `lower ≤ N z ≤ upper`
-    at the samples (NaN: no bound), `z_0 = z0` held."""
-    from scipy.optimize import minimize
+def _solve_depths(
+    z0: float, root: tuple[float, float], lower, upper, n: np.ndarray, seg: np.ndarray
+) -> np.ndarray:
+    """The guide's depths `(c,)`: least `Σ (z_i − z0)²` plus penalties on the root's depth
+    within `root` (`(lo, hi)`, weight 1e6: its normalised radius in `ROOT_SHELL`), on each
+    control-polygon step's depth beyond `STEP_SLOPE ×` its drawn length `seg` (1e6: the 3D
+    polygon within ~1.4× the drawn one, `CRUMPLE`), and on `lower ≤ N z ≤ upper` at the
+    samples (NaN: no bound; 1e4).
 
+    Newton on the convex piecewise quadratic (active-set least squares): a bound that
+    cannot be met costs a compromise, never a wild answer."""
     c = n.shape[1]
-    cons = []
-    lo_ok, hi_ok = np.isfinite(lower), np.isfinite(upper)
-    if lo_ok.any():
-        a, b = n[lo_ok], lower[lo_ok]
-        cons.append({"type": "ineq", "fun": lambda x, a=a, b=b: a[:, 0] * z0 + a[:, 1:] @ x - b,
-                     "jac": lambda x, a=a: a[:, 1:]})  # fmt: skip
-    if hi_ok.any():
-        a, b = n[hi_ok], upper[hi_ok]
-        cons.append({"type": "ineq", "fun": lambda x, a=a, b=b: b - a[:, 0] * z0 - a[:, 1:] @ x,
-                     "jac": lambda x, a=a: -a[:, 1:]})  # fmt: skip
-    x0 = np.full(c - 1, z0)
-    if not cons:
-        return x0
-    # Start from a point that meets the lower bounds (lifted), the solver polishes.
-    if lo_ok.any():
-        x0 = x0 + max(0.0, float(np.max(lower[lo_ok] - z0)))
-    res = minimize(
-        lambda x: float(np.sum((x - z0) ** 2)),
-        x0,
-        jac=lambda x: 2 * (x - z0),
-        constraints=cons,
-        method="SLSQP",
-        options={"maxiter": 100, "ftol": 1e-10},
-    )
-    return np.asarray(res.x if np.all(np.isfinite(res.x)) else x0, np.float64)
+    d = np.zeros((c - 1, c))  # z_{i+1} − z_i
+    d[np.arange(c - 1), np.arange(c - 1)] = -1.0
+    d[np.arange(c - 1), np.arange(1, c)] = 1.0
+    e0 = np.eye(c)[:1]
+    a = np.concatenate([n, d, e0])
+    lo = np.concatenate([np.nan_to_num(lower, nan=-np.inf), -STEP_SLOPE * seg, [root[0]]])
+    hi = np.concatenate([np.nan_to_num(upper, nan=np.inf), STEP_SLOPE * seg, [root[1]]])
+    w = np.concatenate([np.full(len(n), 1e2), np.full(c - 1, 1e3), [1e3]])
+    x = np.full(c, z0)
+    for _ in range(40):
+        zz = a @ x
+        low, high = zz < lo - 1e-9, zz > hi + 1e-9
+        rows = low | high
+        target = np.where(low, lo, np.where(high, hi, 0.0))
+        lhs = np.concatenate([np.eye(c), w[rows, None] * a[rows]])
+        rhs = np.concatenate([np.full(c, z0), w[rows] * target[rows]])
+        new = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+        if np.allclose(new, x, atol=1e-8):
+            break
+        x = new
+    return x
 
 
 def place_bundles(
@@ -318,15 +328,18 @@ def place_bundles(
             front = sides[k] != "back"
             z0 = cz + root_s if front else cz - root_s
             inside = np.isfinite(s) & (t > 0.02)
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+            # Off the head as far as a plausible slope allows (a back lock whose drawn part
+            # runs inward behind the face would otherwise have to dive round the skull).
             if front:
-                lower[inside] = cz + s[inside]
+                lower[inside] = np.minimum(cz + s[inside], z0 + SLOPE * arc[inside])
             else:
-                upper[inside] = cz - s[inside]
+                upper[inside] = np.maximum(cz - s[inside], z0 - SLOPE * arc[inside])
             if zbuf is not None:
                 # Where this bundle covers a farther one: its back in front of that one's
                 # front. Each covered pixel is given to the nearest guide sample.
                 v0, f0 = bundle_mesh(b, kf)
-                lab, _ = paint_far_first([(v0, f0)], camera)
+                lab, own = paint_far_first([(v0, f0)], camera)
                 cover = (lab > 0) & np.isfinite(zbuf)
                 if cover.any():
                     rr, cc = np.nonzero(cover)
@@ -336,9 +349,11 @@ def place_bundles(
                         np.linalg.norm(pix[:, None, :] - gpx[None, :, :], axis=2), axis=1
                     )
                     need = np.full(SAMPLES, -np.inf)
-                    np.maximum.at(need, near, zbuf[rr, cc] + thick[near] + GAP)
-                    gpx2 = guide[:, :2]
-                    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gpx2, axis=0), axis=1))])
+                    # What this bundle shows at a pixel lies `own − guide z` off its guide
+                    # there (its section, its children's offsets): the guide must rise by
+                    # what that misses of the farther front.
+                    rel = own[rr, cc] - guide[near, 2]
+                    np.maximum.at(need, near, zbuf[rr, cc] + GAP - rel + THICK * thick[near])
                     need = np.minimum(need, z0 + SLOPE * arc)  # as much as a plausible lift gives
                     ok = np.isfinite(need) & (t > ORDER_FROM)
                     if front:
@@ -349,7 +364,13 @@ def place_bundles(
                         take = ~np.isfinite(up) | (need[ok] < up)
                         sel = np.nonzero(ok)[0][take]
                         lower[sel] = need[sel]
-            z = np.concatenate([[z0], _solve_depths(z0, lower, upper, n)])
+            seg = np.linalg.norm(np.diff(kf.control_points[:, :2], axis=0), axis=1)
+            rho2 = float(
+                np.sum(((kf.control_points[0, :2] - head.center[:2]) / head.radii[:2]) ** 2)
+            )
+            shell = [head.radii[2] * np.sqrt(max(0.0, r * r - rho2)) for r in ROOT_SHELL]
+            root = (cz + shell[0], cz + shell[1]) if front else (cz - shell[1], cz - shell[0])
+            z = _solve_depths(z0, root, lower, upper, n, seg)
             placed[k] = with_depths(kf, z)
         v, f = bundle_mesh(b, placed[k])
         meshes.append((v, f))
@@ -360,7 +381,8 @@ def place_bundles(
 
 def plausibility(keyframe: Keyframe, head: Head) -> dict:
     """A lock keyframe's plausibility: root's normalised radius, 3D / drawn length of its
-    control polygon, the least normalised radius of its guide (< 1: inside), and `ok`."""
+    control polygon, `ok` (both in range: the issue's test), and the least normalised
+    radius of its guide with `inside` (below 0.98: the guide dips into the head)."""
     cp = np.asarray(keyframe.control_points, np.float64)
     rho = float(normalised_radius(head, cp[:1])[0])
     seg3 = float(np.sum(np.linalg.norm(np.diff(cp, axis=0), axis=1)))
@@ -369,5 +391,6 @@ def plausibility(keyframe: Keyframe, head: Head) -> dict:
     t = np.linspace(0.05, 1.0, SAMPLES)
     guide = _basis(t, len(cp)) @ cp
     least = float(np.min(normalised_radius(head, guide)))
-    ok = ROOT_RANGE[0] <= rho <= ROOT_RANGE[1] and ratio <= CRUMPLE and least >= 0.98
-    return {"root_radius": rho, "length_ratio": ratio, "least_radius": least, "ok": bool(ok)}
+    ok = ROOT_RANGE[0] <= rho <= ROOT_RANGE[1] and ratio <= CRUMPLE
+    return {"root_radius": rho, "length_ratio": ratio, "least_radius": least, "ok": bool(ok),
+            "inside": bool(least < 0.98)}  # fmt: skip

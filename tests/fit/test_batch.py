@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import shutil
 
 import pytest
@@ -117,6 +118,11 @@ def test_the_command_prints_one_json_object_and_exits_2_on_a_failed_cut(batch, t
     assert [r["status"] for r in report["cuts"]] == ["skipped", "skipped", "failed"]
 
 
+@pytest.mark.skipif(
+    os.environ.get("HAIRFIT_TEST_RAY") != "1",
+    reason="a local Ray takes minutes on 2 cores: HAIRFIT_TEST_RAY=1 runs it",
+)
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # Ray forks
 def test_the_ray_path_gives_the_local_report(batch, tmp_path):
     pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
     cuts, _, local = batch

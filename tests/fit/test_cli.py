@@ -8,7 +8,18 @@ import pytest
 
 from fit.cli import main
 
-COMMANDS = ["extract", "fit", "score", "preview", "export", "bench", "demo", "batch", "warmup"]
+COMMANDS = [
+    "extract",
+    "segment",
+    "fit",
+    "score",
+    "preview",
+    "export",
+    "bench",
+    "demo",
+    "batch",
+    "warmup",
+]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

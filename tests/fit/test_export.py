@@ -2,6 +2,9 @@
 
 import json
 import math
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pygltflib
@@ -129,3 +132,50 @@ def test_cli_export(tmp_path, capsys):
         == 2
     )
     assert "--format must be glb or obj" in capsys.readouterr().err
+
+
+def hairstyle_file():
+    """Two locks and a cap, two keyframes each (a hairstyle's file, format 2)."""
+    data = json.loads((THESIS / "fig3_1b1_q2.json").read_text())
+    lock = data["bundles"][0]
+    first = lock["keyframes"][0]
+    lock["keyframes"] = [dict(first, frame=0, u=1.0), dict(first, frame=12, u=0.4, beta=0.5)]
+    data["format"] = "hairfit.keyframes/2"
+    data["head"] = {"center": [0.0, -0.3, -0.4], "radii": [0.5, 0.6, 0.5]}
+    bundles = []
+    for name, kind, dx in (("lock_01", "lock", -0.2), ("lock_02", "lock", 0.2), ("cap", "cap", 0)):
+        b = json.loads(json.dumps(lock))
+        b.update(name=name, kind=kind)
+        for k in b["keyframes"]:
+            k["control_points"] = [[x + dx, y, z] for x, y, z in k["control_points"]]
+        bundles.append(b)
+    data["bundles"] = bundles
+    return parse_keyframes(data)
+
+
+def test_a_hairstyle_exports_one_obj_group_and_one_gltf_node_per_bundle(tmp_path):
+    kf = hairstyle_file()
+    (obj,) = export_obj(kf, tmp_path / "obj")[:1]
+    groups = [line[2:] for line in obj.read_text().splitlines() if line.startswith("o ")]
+    assert groups == ["lock_01", "lock_02", "cap"]
+    gltf = pygltflib.GLTF2().load(str(export_glb(kf, tmp_path / "h.glb")))
+    assert sorted(n.name for n in gltf.nodes) == ["cap", "lock_01", "lock_02"]
+
+
+VALIDATOR = Path(__file__).with_name("gltf_validate.mjs")
+
+
+def _validator_ready() -> bool:
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return False
+    root = subprocess.run(["npm", "root", "-g"], capture_output=True, text=True).stdout.strip()
+    return (Path(root) / "gltf-validator").is_dir()
+
+
+@pytest.mark.skipif(not _validator_ready(), reason="no node with gltf-validator (npm -g)")
+def test_the_khronos_validator_passes_a_hairstyle_glb(tmp_path):
+    path = export_glb(hairstyle_file(), tmp_path / "h.glb")
+    run = subprocess.run(["node", str(VALIDATOR), str(path)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert report["errors"] == 0 and report["warnings"] == 0, report["messages"]
