@@ -51,7 +51,7 @@ JAX_SETTINGS = (
     "jax_cpu_enable_async_dispatch",
 )
 """The parent's JAX settings every worker takes on (the command line's compile cache and
-inline dispatch, `fit.cli.keep_compiles`), so workers share one persistent cache."""
+inline dispatch, `fit.compile_cache.keep_compiles`), so workers share one persistent cache."""
 
 
 @dataclass(frozen=True)

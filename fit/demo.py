@@ -322,6 +322,100 @@ def loss_plot_step(report: Report) -> None:
     )
 
 
+SEGMENT_STYLES = ("cel", "lineart", "lineart_alpha", "sketch")
+"""The shipped hairstyle styles the demo segments (one frame each)."""
+SEGMENT_REAL = None
+"""The real drawings with lock labels it segments (None: all of `data/real/*_locks.json`)."""
+
+
+def segmentation_step(report: Report) -> None:
+    """Step 4: whole drawn hairstyles split into locks (shipped samples, real drawings)."""
+    import cv2
+
+    from fit.extraction.frame import load_frame
+    from fit.extraction.segment import draw_overlay, segment_hairstyle
+    from fit.extraction.segment_metrics import rasterise_locks, score
+
+    cases = []
+    for style in SEGMENT_STYLES:
+        truth = sorted((DATA / "hairstyles").glob(f"{style}_0*.json"))[:1]
+        cases += [(t, "shipped") for t in truth]
+    real = sorted((DATA / "real").glob("*_locks.json"))
+    cases += [(t, "real") for t in real if SEGMENT_REAL is None or t.name in SEGMENT_REAL]
+    tiles, rows = [], []
+    for truth_path, kind in cases:
+        meta = json.loads(truth_path.read_text())
+        image = truth_path.parent / (meta["file"] if kind == "shipped" else meta["image"])
+        if kind == "shipped":
+            labels = cv2.imread(str(truth_path.parent / meta["labels"]), cv2.IMREAD_UNCHANGED)
+            regions = meta["regions"]
+        else:
+            labels, regions, _ = rasterise_locks(truth_path)
+        frame = load_frame(image)
+        face = tuple(meta["face"]) if meta.get("face") else None
+        hairstyle = segment_hairstyle(frame, face=face)
+        scores = score(labels, regions, hairstyle.labels, hairstyle.to_json()["regions"])
+        rows.append((image.name, len(hairstyle.regions), scores))
+        picture = draw_overlay(frame.rgb, hairstyle)
+        side = 320
+        h, w = picture.shape[:2]
+        k = side / max(h, w)
+        small = cv2.resize(picture, (round(w * k), round(h * k)), interpolation=cv2.INTER_AREA)
+        tile = np.full((side, side, 3), 255, np.uint8)
+        tile[: small.shape[0], : small.shape[1]] = small
+        tiles.append(_label(tile, image.name[:40]))
+    while len(tiles) % 4:
+        tiles.append(np.full_like(tiles[0], 255))
+    grid = np.concatenate(
+        [np.concatenate(tiles[i : i + 4], axis=1) for i in range(0, len(tiles), 4)], axis=0
+    )
+    name = report.write_png("segmentation.png", grid)
+    table = "<tr><th>frame</th><th>regions</th><th>lock IoU median</th><th>hair IoU</th><th>depth right</th></tr>"
+    table += "".join(
+        f"<tr><td>{html.escape(n)}</td><td>{count}</td><td>{sc['median_iou']:.3f}</td>"
+        f"<td>{sc['hair_iou']:.3f}</td><td>{sc['depth_right']}/{sc['depth_pairs']}</td></tr>"
+        for n, count, sc in rows
+    )
+    report.add(
+        "Whole hairstyles split into locks",
+        "<p>Each region in its own colour, its depth number at its root (0 farthest back; "
+        "c: the cap), tips as dots; scored against the generator's truth or the hand-placed "
+        f"lock polygons of the real drawings.</p><table>{table}</table><img src='{name}'>",
+    )
+    report.figures["segment_lock_iou_median"] = float(
+        np.median([sc["median_iou"] for _, _, sc in rows])
+    )
+
+
+def hairstyle_step(report: Report) -> None:
+    """Step 5: one drawn hairstyle fitted whole on a head: front, side and turning round."""
+    from fit.extraction.frame import load_frame
+    from fit.io.export import export_glb
+    from fit.rendering.preview import preview
+    from fit.solving.hairstyle import fit_hairstyle, lock_colour_sheet
+
+    truth = json.loads((DATA / "hairstyles" / "cel_001.json").read_text())
+    image = DATA / "hairstyles" / truth["file"]
+    keyframes_path = report.out / "hairstyle.json"
+    result = fit_hairstyle([image], face=tuple(truth["face"]), out=keyframes_path)
+    sheet = report.write_png(
+        "hairstyle_sheet.png", lock_colour_sheet(result.keyframes, load_frame(image).rgb)
+    )
+    gif = preview(keyframes_path, out=report.out / "hairstyle_turntable.gif", turntable=True)
+    export_glb(result.keyframes, report.out / "hairstyle.glb")
+    (frame,) = result.reports
+    locks = [row for row in frame.as_dict()["locks"] if row.get("kind") == "lock"]
+    report.add(
+        "A whole hairstyle fitted on a head",
+        f"<p>{html.escape(image.name)}: {len(locks)} locks, hair IoU {frame.hair_iou:.3f}, "
+        f"{frame.seconds:.0f} s. The drawing, each bundle in its own colour from the "
+        "drawing's view and from the side (the head ellipsoid outlined), and turning round. "
+        f"<a href='hairstyle.glb'>hairstyle.glb</a>, <a href='hairstyle.json'>keyframes</a>.</p>"
+        f"<img src='{sheet}'><img src='{Path(gif['out']).name}'>",
+    )
+    report.figures["hairstyle_hair_iou"] = frame.hair_iou
+
+
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
 img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
@@ -371,5 +465,7 @@ DEFAULT_STEPS = [
     fit_sequence_step,
     fit_frames_step,
     fit_real_step,
+    segmentation_step,
+    hairstyle_step,
     loss_plot_step,
 ]

@@ -5,12 +5,12 @@ import os
 import jax
 import pytest
 
-from fit.cli import COMPILE_CACHE_BYTES
+from fit.compile_cache import COMPILE_CACHE_BYTES
 
 
 def pytest_configure(config):
     """Keep the tests' compiled programs in pytest's cache folder (JAX's persistent
-    compilation cache, as `hairfit` keeps its own: `fit.cli.keep_compiles`), where both
+    compilation cache, as `hairfit` keeps its own: `fit.compile_cache.keep_compiles`), where both
     workers, the notebooks' kernels and the next run find them; a fresh checkout starts
     with none. Through the environment, which the workers and kernels inherit; a cache
     directory already set there is used as it is. Only compiles over JAX's default second

@@ -65,8 +65,9 @@ def raster_throughput(bundles: int, size: int, sigma: float = 1.0) -> float:
     return bundles / median_seconds(lambda: jax.block_until_ready(step(batch)), repeats=5)
 
 
-def gpu_check(small: bool = False) -> dict:
-    """The figures (see the module docstring); `small` for a quick run on the CPU."""
+def gpu_check(small: bool = False, fits: bool = True) -> dict:
+    """The figures (see the module docstring); `small` for a quick run on the CPU, `fits`
+    False to leave out the fits (their compile is most of a small run)."""
     from fit.solving.settings import DEFAULT_STAGES, Stage
 
     stages = (Stage(64, 0.3, 3),) if small else DEFAULT_STAGES
@@ -75,7 +76,7 @@ def gpu_check(small: bool = False) -> dict:
         "devices": [str(d) for d in jax.devices()],
     }
     other = "vmap" if jax.default_backend() == "cpu" else "loop"
-    for batch in ("auto",) if small else ("auto", other):
+    for batch in () if not fits else ("auto",) if small else ("auto", other):
         first, second = _fit_seconds(256, batch, stages)
         figures[f"fit_{batch}_first_seconds"] = round(first, 3)
         figures[f"fit_{batch}_seconds"] = round(second, 3)

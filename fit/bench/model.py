@@ -63,7 +63,7 @@ def bench_model() -> dict:
         "vertices": int(single(shape, pose).shape[0]),
         "faces": int(mesh_faces(topology).shape[0]),
         "compile_s": compile_s,
-        # The `hairfit` command dispatches inline (`fit.cli.dispatch_inline`); with
+        # The `hairfit` command dispatches inline (`fit.compile_cache.dispatch_inline`); with
         # JAX_CPU_ENABLE_ASYNC_DISPATCH=1 the figures are JAX's default's.
         "async_dispatch": bool(jax.config.read("jax_cpu_enable_async_dispatch")),
     }

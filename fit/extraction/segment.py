@@ -9,12 +9,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from PIL import Image
 from scipy import ndimage as ndi
 
 from fit.errors import HairfitError
 from fit.extraction.depth import convexity_votes, junction_votes, order_from_votes
-from fit.extraction.frame import MIN_SIDE, Frame, load_frame
+from fit.extraction.frame import Frame, load_frame
 from fit.extraction.hair import _MIN_LOCK_SHARE, _classify, _drop_face_pieces, _guess_face
 from fit.extraction.ink import _adjacency, _centroids, _lab, _merge_necks, _regions
 from fit.extraction.pieces import _joins
@@ -109,39 +108,20 @@ class Hairstyle2D:
 
 
 def _frame(image) -> tuple[Frame, str]:
-    """Frame (RGB on white, transparent background) and the name used in messages."""
-    if isinstance(image, str | os.PathLike):
-        frame = load_frame(image)
-        name = str(image)
-        with Image.open(image) as im:
-            has_alpha = im.mode in ("RGBA", "LA", "PA") or "transparency" in im.info
-            alpha = np.asarray(im.convert("RGBA"))[..., 3] if has_alpha else None
-    else:
-        name = "frame"
-        arr = np.asarray(image)
-        if arr.dtype != np.uint8:
-            raise ValueError(f"image must be a uint8 array, got dtype {arr.dtype}")
-        if arr.ndim == 2:
-            arr = np.repeat(arr[..., None], 3, axis=2)
-        if arr.ndim != 3 or arr.shape[2] not in (3, 4):
-            raise ValueError(f"image must be (H, W), (H, W, 3) or (H, W, 4), got {arr.shape}")
-        if min(arr.shape[:2]) < MIN_SIDE:
-            raise HairfitError(f"{name}: {arr.shape[1]}x{arr.shape[0]} pixels is too small")
-        alpha = arr[..., 3] if arr.shape[2] == 4 else None
-        if alpha is not None:
-            a = alpha.astype(np.float32)[..., None] / 255.0
-            rgb = np.round(arr[..., :3] * a + 255.0 * (1 - a)).astype(np.uint8)
-        else:
-            rgb = np.ascontiguousarray(arr)
-        frame = Frame(rgb=rgb, background=np.zeros(rgb.shape[:2], bool))
+    """Frame (RGB on white, transparent background) and the name used in messages.
+
+    Of a file's or array's transparency only a painted figure's surroundings are background:
+    a line layer on transparent paper is thin lines enclosing transparent areas, and its
+    paper is no background.
+    """
+    frame = load_frame(image)
+    name = frame.path or "frame"
     bg = np.zeros(frame.rgb.shape[:2], bool)
-    if alpha is not None and alpha.shape == bg.shape:
-        opaque = alpha >= 128
+    if frame.background.any():
+        opaque = ~frame.background
         filled = ndi.binary_fill_holes(opaque)
-        # A line layer on transparent paper: the opaque part is thin lines enclosing
-        # transparent areas, not a painted figure; its paper is no background.
         if opaque.sum() > 0.5 * max(int(filled.sum()), 1):
-            bg = ~opaque
+            bg = frame.background
     return Frame(rgb=frame.rgb, background=bg, path=frame.path), name
 
 
@@ -157,7 +137,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     told from paper, face, eyes and neck (`fit.extraction.hair`); depth comes from
     T-junctions (`fit.extraction.depth`); two pieces of a lock cut by a nearer one are
     joined (`fit.extraction.pieces`); root, tips and children come from each lock's
-    skeleton (`fit.extract.target_from_mask`). `Hairstyle2D.region_at` answers "the region
+    skeleton (`fit.extraction.target.target_from_mask`). `Hairstyle2D.region_at` answers "the region
     under this seed" for the single-lock path.
 
     Args:

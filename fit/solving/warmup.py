@@ -3,7 +3,7 @@
 A fit compiles one solve per topology (`q`), stage size, capacity and solver; the first fit
 of a topology pays for it. Warming up fits one shipped synthetic lock per `q` with the
 shipped settings while JAX's persistent compilation cache is on (`hairfit` keeps one, see
-`fit.cli.keep_compiles`), so later runs — a batch's workers, the studio, the shell — read
+`fit.compile_cache.keep_compiles`), so later runs — a batch's workers, the studio, the shell — read
 the compiled solves back instead. Capacities follow the lock's size (rounded up to a power
 of two), so a much larger or smaller lock may still compile its own.
 """

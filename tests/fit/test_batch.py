@@ -169,6 +169,6 @@ def test_the_gpu_check_runs_small_on_the_cpu():
     """`fit/bench/gpu_check.py` is for a machine with a GPU; small, it runs here too."""
     from fit.bench.gpu_check import gpu_check
 
-    figures = gpu_check(small=True)
+    figures = gpu_check(small=True, fits=False)  # the fits' own path is fit_guess's
     assert figures["backend"] == "cpu" and figures["devices"]
-    assert figures["fit_auto_seconds"] > 0 and figures["raster_bundles_per_second"] > 0
+    assert figures["raster_bundles_per_second"] > 0

@@ -53,7 +53,7 @@ def test_unknown_bench_section(capsys):
 )
 def test_the_command_runs_jax_inline_unless_told_otherwise(env, asynchronous):
     code = (
-        "from fit.cli import dispatch_inline; dispatch_inline(); import jax; "
+        "from fit.compile_cache import dispatch_inline; dispatch_inline(); import jax; "
         "print(jax.config.read('jax_cpu_enable_async_dispatch'))"
     )
     environ = {k: v for k, v in os.environ.items() if k != "JAX_CPU_ENABLE_ASYNC_DISPATCH"}
@@ -66,7 +66,7 @@ def test_the_command_runs_jax_inline_unless_told_otherwise(env, asynchronous):
 
 KEEPS_COMPILES = """
 import sys, jax, jax.numpy as jnp
-from fit.cli import keep_compiles
+from fit.compile_cache import keep_compiles
 hits = []
 jax.monitoring.register_event_listener(
     lambda name, **_: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None

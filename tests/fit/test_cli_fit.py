@@ -19,7 +19,9 @@ def _run(args, capsys):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["fit", "a.png"], "--seed"),
+        (["fit", "a.png"], "a.png: no such file"),  # no lock named: the whole hairstyle
+        (["fit", "a.png", "--children", "2"], "--children is for one lock"),
+        (["fit", "a.png", "--seed", "1,2", "--face", "3,4"], "--face is for whole hairstyles"),
         (["fit", "a.png", "--seed", "1,2", "--masks", "m.png"], "not both"),
         (["fit", "a.png", "b.png", "--masks", "m.png"], "1 mask(s) for 2 frame(s)"),
         (["fit", "a.png", "--seed", "1,2", "--children", "zero"], "--children"),
