@@ -433,15 +433,22 @@ def extract_lock(
     if not (0 <= sx < w and 0 <= sy < h):
         raise HairfitError(f"{name}: seed ({sx:g}, {sy:g}) is outside the {w}x{h} frame")
     col, row = int(sx), int(sy)
-    if frame.background[row, col]:
-        raise HairfitError(f"{name}: seed ({sx:g}, {sy:g}) is on the transparent background")
     s = regions.scale
     label = int(regions.labels[row * s + s // 2, col * s + s // 2])
-    if label == regions.background_label:
-        raise HairfitError(
-            f"{name}: seed ({sx:g}, {sy:g}) is on the background (the region around the "
-            "frame's border), not on a lock"
+    if frame.background[row, col] or label == regions.background_label:
+        # Pale hair on white paper, a line layer on transparent paper, a lock whose fill
+        # floods out between ink-strand tips: the hairstyle's segmentation may still see a
+        # lock there (its hidden parts left out); else the seed is on the background.
+        where = (
+            "the transparent background"
+            if frame.background[row, col]
+            else "the background (the region around the frame's border), not on a lock"
         )
+        refusal = HairfitError(f"{name}: seed ({sx:g}, {sy:g}) is on {where}")
+        mask = _segmented_lock(frame, (sx, sy))
+        if mask is None:
+            raise refusal
+        return target_from_mask(mask, root=root, name=name)
     big = _grow_through_necks(regions, label)
     colours = _region_colours(regions, frame.rgb)
     big = _claim_pockets_and_children(big, regions, colours)
@@ -465,6 +472,19 @@ def extract_lock(
         inner_lines=ink & (target.distance < -INNER_MARGIN_PX),
         outlined_distance=_outlined_distance(big, regions, frame),
     )
+
+
+def _segmented_lock(frame: Frame, seed: tuple[float, float]) -> np.ndarray | None:
+    """The mask of the lock under `seed` in the hairstyle's segmentation, or None."""
+    from fit.extraction.segment import segment_hairstyle
+
+    try:
+        region = segment_hairstyle(frame).region_at(*seed)
+    except HairfitError:
+        return None
+    if region is None or region.kind != "lock" or region.area < 16:
+        return None
+    return region.mask
 
 
 def _seed_from_color(frame: Frame, regions: _Regions, color, name: str) -> tuple[float, float]:

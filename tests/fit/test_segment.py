@@ -184,3 +184,25 @@ def test_without_a_face_click():
     hs = segment_hairstyle(img)
     sc = score(labels, truth["regions"], hs.labels, hs.to_json()["regions"])
     assert sc["hair_iou"] >= 0.9 and sc["median_iou"] >= 0.7, sc
+
+
+def test_extract_on_a_line_layer_shares_the_segmentation():
+    """A seed in a lock of line art on transparent paper was refused ("on the transparent
+    background"); `extract_lock` now asks the hairstyle's segmentation for the lock there.
+    Measured on the shipped `lineart_alpha_000`: IoU 0.949, 0.922, 0.858."""
+    import json
+
+    from fit.extraction.lock import extract_lock
+    from fit.scoring import iou
+
+    folder = Path(__file__).resolve().parents[2] / "data" / "hairstyles"
+    truth = json.loads((folder / "lineart_alpha_000.json").read_text())
+    labels = cv2.imread(str(folder / truth["labels"]), cv2.IMREAD_UNCHANGED)
+    scores = []
+    for region in (r for r in truth["regions"] if r["kind"] == "lock"):
+        lock = labels == region["label"]
+        ys, xs = np.nonzero(cv2.erode(lock.astype(np.uint8), np.ones((5, 5), np.uint8)))
+        k = len(xs) // 2
+        target = extract_lock(folder / truth["file"], seed=(xs[k] + 0.5, ys[k] + 0.5))
+        scores.append(iou(target.mask, lock))
+    assert len(scores) == 3 and min(scores) >= 0.8 and np.median(scores) >= 0.9, scores
