@@ -206,3 +206,31 @@ def test_extract_on_a_line_layer_shares_the_segmentation():
         target = extract_lock(folder / truth["file"], seed=(xs[k] + 0.5, ys[k] + 0.5))
         scores.append(iou(target.mask, lock))
     assert len(scores) == 3 and min(scores) >= 0.8 and np.median(scores) >= 0.9, scores
+
+
+def test_the_segment_command_json_files_and_refusals(tmp_path, capsys):
+    """`hairfit segment`: one JSON object with the contract's keys, the label image and the
+    overlay; bad input is one line, exit code 1, and nothing written."""
+    import json
+
+    from fit.cli import main
+
+    frame = Path(__file__).resolve().parents[2] / "data" / "hairstyles" / "cel_001.png"
+    labels, overlay = tmp_path / "labels.png", tmp_path / "overlay.png"
+    code = main(["segment", str(frame), "--out", str(labels), "--overlay", str(overlay), "--json"])
+    assert code == 0
+    regions = json.loads(capsys.readouterr().out)["regions"]
+    assert regions and {"label", "kind", "children", "depth", "root", "tips"} <= set(regions[0])
+    written = cv2.imread(str(labels), cv2.IMREAD_UNCHANGED)
+    assert written.dtype == np.uint8 and set(np.unique(written)) - {0} == {
+        r["label"] for r in regions
+    }
+    assert cv2.imread(str(overlay)).shape == written.shape + (3,)
+    for args, message in [
+        ([str(tmp_path / "absent.png")], "absent.png: no such file"),
+        ([str(frame), "--face", "9999,10"], "outside"),
+    ]:
+        out = tmp_path / "never.png"
+        assert main(["segment", *args, "--out", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
