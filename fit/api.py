@@ -211,6 +211,16 @@ def score(
     )
 
 
+def _toon_style(outline: float, background: str):
+    """The toon style of `render` and `preview`: outline width (px, ≥ 0) and background."""
+    from fit.rendering.preview import parse_background
+    from fit.rendering.toon import ToonStyle
+
+    if not outline >= 0:
+        raise HairfitError(f"--outline must be ≥ 0 pixels, got {outline}")
+    return ToonStyle(outline_px=outline, background=parse_background(background))
+
+
 def render(
     keyframes: Keyframes,
     *,
@@ -221,11 +231,10 @@ def render(
     background: str = "white",
 ) -> list[np.ndarray]:
     """The interpolated animation as ``(H, W, 4)`` uint8 RGBA frames (toon-shaded)."""
-    from fit.rendering.preview import parse_background, render_animation
-    from fit.rendering.toon import ToonRenderer, ToonStyle
+    from fit.rendering.preview import render_animation
+    from fit.rendering.toon import ToonRenderer
 
-    style = ToonStyle(outline_px=outline, background=parse_background(background))
-    renderer = ToonRenderer(style)
+    renderer = ToonRenderer(_toon_style(outline, background))
     try:
         return list(
             render_animation(
@@ -252,13 +261,9 @@ def preview(
     """Write what `hairfit preview` writes (a GIF/MP4, silhouettes, or overlay sheets);
     returns the summary (`out`, `kind`, `frames`, `size`, `mode`). `render` keeps it in
     memory."""
-    from fit.rendering.preview import parse_background
     from fit.rendering.preview import preview as write_preview
-    from fit.rendering.toon import ToonStyle
 
-    if not outline >= 0:
-        raise HairfitError(f"--outline must be ≥ 0 pixels, got {outline}")
-    style = ToonStyle(outline_px=outline, background=parse_background(background))
+    style = _toon_style(outline, background)
     return write_preview(
         keyframes,
         frames=list(frames) if frames else None,
