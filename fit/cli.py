@@ -539,6 +539,25 @@ def batch(
         )
 
 
+@app.command()
+def studio(
+    frames: list[str] = typer.Argument(None, help="drawn frames, in sequence order"),
+    out: str = typer.Option("hairstyle.json", "--out", help="the keyframe file (in this folder)"),
+    host: str = typer.Option("127.0.0.1", "--host", help="address to serve on"),
+    port: int = typer.Option(8080, "--port", help="port to serve on"),
+) -> None:
+    """Open the studio in the browser: segment, fix, fit, edit and export, in this folder."""
+    from fit.extras import require
+
+    require("viser", "studio", "hairfit studio")
+    from fit.studio.app import serve
+
+    def ready(studio) -> None:
+        typer.echo(f"hairfit studio: {studio.address}  (reads and writes under {studio.session.root}; Ctrl-C stops)")
+
+    serve(frames or [], root=".", out=out, host=host, port=port, on_ready=ready)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning input errors into one line and exit code 2."""
     dispatch_inline()

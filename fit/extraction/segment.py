@@ -300,16 +300,8 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
     out = lut[small]
     dtype = np.uint8 if len(lock_ids) <= 255 else np.uint16
     out = out.astype(dtype)
-    # The head's centre: under the cap's middle (the skull), else near the face click.
     cap_mask = out == new_label[cap] if cap in new_label else None
-    if cap_mask is not None and cap_mask.any():
-        yy, xx = np.nonzero(cap_mask)
-        centre = np.array([xx.mean() + 0.5, yy.max() + 0.5])
-    elif face is not None:
-        centre = np.array([fx, fy])
-    else:
-        yy, xx = np.nonzero(out > 0)
-        centre = np.array([xx.mean(), yy.min() + 0.3 * (yy.max() - yy.min())])
+    centre = head_centre(out > 0, cap_mask, (fx, fy) if face is not None else None)
     regions = []
     for lab in sorted(lock_ids, key=lambda v: new_label[v]):
         m = out == new_label[lab]
@@ -317,7 +309,7 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
             continue
         kind = "cap" if lab == cap else "lock"
         regions.append(
-            _describe(m, new_label[lab], kind, depth[lab], centre, len(pieces[lab]), cap_mask)
+            describe_region(m, new_label[lab], kind, depth[lab], centre, len(pieces[lab]), cap_mask)
         )
     nearer = [(new_label[a], new_label[b]) for (a, b) in kept]
     face_xy = (fx, fy) if face is not None else None
@@ -364,7 +356,19 @@ def _votes(labels, relevant, s):
 _ROOT_CORNER_WIDTHS = 1.0
 
 
-def _describe(mask, label, kind, depth, centre, n_pieces, cap_mask=None) -> Region:
+def head_centre(hair: np.ndarray, cap_mask: np.ndarray | None, face) -> np.ndarray:
+    """The head's centre in pixels: under the cap's middle (the skull), else the face click,
+    else a third of the way down the hair mass."""
+    if cap_mask is not None and cap_mask.any():
+        yy, xx = np.nonzero(cap_mask)
+        return np.array([xx.mean() + 0.5, yy.max() + 0.5])
+    if face is not None:
+        return np.array([float(face[0]), float(face[1])])
+    yy, xx = np.nonzero(hair)
+    return np.array([xx.mean(), yy.min() + 0.3 * (yy.max() - yy.min())])
+
+
+def describe_region(mask, label, kind, depth, centre, n_pieces, cap_mask=None) -> Region:
     """Root, tips and children of one region from its skeleton."""
     whole = mask
     if n_pieces > 1:

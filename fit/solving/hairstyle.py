@@ -325,6 +325,7 @@ def fit_hairstyle(
     resume: bool = False,
     fps: float = 24.0,
     on_progress: Callable[[HairstyleFrameReport], None] | None = None,
+    on_lock: Callable[[int, int, int, float], None] | None = None,
 ) -> FitHairstyle:
     """Fit whole hairstyles through `frames` (paths or arrays), one keyframe per frame.
 
@@ -336,6 +337,9 @@ def fit_hairstyle(
         out: the keyframe file, rewritten atomically after every frame (None: none).
         resume: continue after the frames already in `out`.
         on_progress: called with each frame's report as soon as it is written.
+        on_lock: called after each bundle's solve with `(frame index, bundle index in the
+            frame, bundle count, 1 − fit IoU)`; it may raise to stop between two bundles (the
+            frames finished before stay written).
     """
     frames = list(frames)
     if not frames:
@@ -411,7 +415,7 @@ def fit_hairstyle(
         new, seen = [], set()
         fit_iou: dict[str, float] = {}
         region_of: dict[str, object] = {}
-        for region, track, kind in work:
+        for j, (region, track, kind) in enumerate(work):
             cap = kind != "lock"
             q = 1 if cap else int(np.clip(region.children, 1, MAX_CHILDREN))
             topology, shape, keyframe, result = _fit_region(region, camera, settings, track, q)
@@ -431,6 +435,8 @@ def fit_hairstyle(
             seen.add(track.name)
             fit_iou[track.name] = result.iou
             region_of[track.name] = region
+            if on_lock is not None:
+                on_lock(k, j, len(work), 1.0 - float(result.iou))
         if k == 0 and head is not None and not resume_head:
             # The file's head takes in the fitted roots too (its centre, and so the camera,
             # stay): every root of the first frame can then sit on its surface.
