@@ -553,7 +553,9 @@ def studio(
     from fit.studio.app import serve
 
     def ready(studio) -> None:
-        typer.echo(f"hairfit studio: {studio.address}  (reads and writes under {studio.session.root}; Ctrl-C stops)")
+        typer.echo(
+            f"hairfit studio: {studio.address}  (reads and writes under {studio.session.root}; Ctrl-C stops)"
+        )
 
     serve(frames or [], root=".", out=out, host=host, port=port, on_ready=ready)
 

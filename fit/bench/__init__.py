@@ -22,6 +22,7 @@ BENCHES = {
     "recovery": "fit.bench.accuracy:bench_recovery",
     "segment": "fit.bench.segment:bench_segment",
     "hairstyle": "fit.bench.hairstyle:bench_hairstyle",
+    "studio": "fit.bench.studio:bench_studio",
 }
 """Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min)."""
 

@@ -127,7 +127,9 @@ class Studio:
             self.upload.on_upload(g(self._on_upload))
             self.path = gui.add_text("Frame path", "", hint="a file in the studio's folder")
             gui.add_button("Open the frame").on_click(g(lambda _: self._open(self.path.value)))
-            self.click_mode = gui.add_dropdown("Click sets", CLICK_MODES, initial_value=CLICK_MODES[0])
+            self.click_mode = gui.add_dropdown(
+                "Click sets", CLICK_MODES, initial_value=CLICK_MODES[0]
+            )
             self.click_mode.on_update(g(lambda _: self._clear_pending()))
             self.children = gui.add_number("Children", 1, min=1, max=8, step=1)
             self.set_children_button = gui.add_button("Set the lock's children")
@@ -237,7 +239,11 @@ class Studio:
                 self.timeline.disabled = n < 2
                 self.timeline.max = max(1, n - 1)
                 self.frame = min(self.frame, max(0, n - 1))
-                names = [b.name for b in self.session.keyframes.bundles] if self.session.keyframes else []
+                names = (
+                    [b.name for b in self.session.keyframes.bundles]
+                    if self.session.keyframes
+                    else []
+                )
                 self.bundle_pick.options = tuple(names) or ("—",)
                 if self.selected not in names:
                     self.selected = self._default_bundle()
@@ -459,7 +465,9 @@ class Studio:
                                   on_lock=on_lock, on_frame=on_frame)  # fmt: skip
         self.refresh()
         if result is None:
-            self.say(f"fit cancelled; {len(self.session.keyframes.frames) if self.session.keyframes else 0} frame(s) kept")
+            self.say(
+                f"fit cancelled; {len(self.session.keyframes.frames) if self.session.keyframes else 0} frame(s) kept"
+            )
             return
         r = result.reports[-1]
         self.progress.value = 100.0

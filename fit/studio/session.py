@@ -384,5 +384,7 @@ class StudioSession:
             frames = self.keyframes.frames
             at = min(frames, key=lambda f: abs(f - frame))
             sheet = lock_colour_sheet(self.keyframes, self.image(int(at)), at)
-            return [atomic_write_bytes(folder / f"{stem}_sheet_{int(at):03d}.png", png_bytes(sheet))]
+            return [
+                atomic_write_bytes(folder / f"{stem}_sheet_{int(at):03d}.png", png_bytes(sheet))
+            ]
         raise HairfitError(f"unknown export {kind!r} (json, glb, obj or sheet)")
