@@ -267,7 +267,12 @@ class Studio:
         from fit.extraction.segment import draw_overlay
 
         rgb = self.session.image(self.frame)
-        hs = self.session._segmented.get(self.frame)
+        hs = None
+        if self.session.face is not None:  # segmented once a face was clicked (cached)
+            try:
+                hs = self.session.segmentation(self.frame)
+            except HairfitError as e:
+                self.say(f"frame {self.frame}: {e}", error=True)
         picture = draw_overlay(rgb, hs) if hs is not None else rgb
         fade = float(self.onion.value)
         picture = np.round(255 - fade * (255 - picture.astype(np.float32))).astype(np.uint8)

@@ -54,9 +54,9 @@ def test_split_drawn_lock():
     assert abs(result.keyframe.u - entry["u"]) <= 0.03
 
 
-DRAWN_IN_CI = 12
-"""The first 12 of the 24 shipped synthetic frames (each q at least twice): all 24 would
-take the suite minutes; `hairfit bench fit` fits the 24 with every start (`iou_min`)."""
+DRAWN_IN_CI = 8
+"""The first 8 of the 24 shipped synthetic frames (every q, q = 1–3 at least twice): all 24
+would take the suite minutes; `hairfit bench fit` fits the 24 with every start (`iou_min`)."""
 
 
 @pytest.fixture(scope="module")
