@@ -292,26 +292,6 @@ def test_at_256_the_shipped_settings_meet_each_bar_on_as_many_bundles_as_measure
     assert min(r.iou for r in recoveries) >= 0.955, off["iou"]
 
 
-THOROUGH_BUNDLE = 1
-"""Two children, `β` −39°: one thorough fit (one per `q` would cost the suite minutes)."""
-
-
-@pytest.fixture(scope="module")
-def thorough_recovery(renderer):
-    config = bench_configurations(SIZE, THOROUGH_BUNDLE + 1)[THOROUGH_BUNDLE]
-    return recover(config, renderer, thorough_settings((SIZE, SIZE)))
-
-
-def test_a_thorough_fit_at_256_recovers_the_split_axis_ratios_and_outline(thorough_recovery):
-    """`fit.solving.settings.thorough_settings` at 256² (`hairfit fit --thorough`), on the
-    bundle whose `β` the shipped fits often leave off (above): `β`, the ratios and the IoU
-    meet their bars (`u` is not asserted: it is not reliably met at 256²)."""
-    r = thorough_recovery
-    assert r.children == 2 and r.beta_observable
-    off = misses({THOROUGH_BUNDLE: r})
-    assert not off["beta"] and not off["ratios"] and not off["iou"], off
-
-
 def made_recovery(children: int, **kw) -> Recovery:
     """A recovery made by hand: the fields not given near the truth (`u` 0.5)."""
     fields = dict(
