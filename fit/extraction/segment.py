@@ -353,7 +353,7 @@ def _votes(labels, relevant, s):
 
 # Skeleton ends nearer the root than this many times the lock's largest inscribed radius
 # are corners of its blunt root end.
-_ROOT_CORNER_WIDTHS = 1.0
+_ROOT_CORNER_WIDTHS = 2.0
 
 
 def head_centre(hair: np.ndarray, cap_mask: np.ndarray | None, face) -> np.ndarray:
