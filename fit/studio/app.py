@@ -179,7 +179,7 @@ class Studio:
             self.onion.on_update(g(lambda _: self._draw_frame()))
         with gui.add_folder("Export"):
             for label, kind in (("Keyframes JSON", "json"), ("GLB", "glb"), ("OBJ (zip)", "obj"),
-                                ("Overlay sheet", "sheet")):  # fmt: skip
+                                ("Overlay sheet", "sheet"), ("Turntable GIF", "turntable")):  # fmt: skip
                 gui.add_button(f"Export {label}").on_click(
                     g(functools.partial(lambda kind, e: self._export(kind, e.client), kind))
                 )

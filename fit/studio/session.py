@@ -357,7 +357,8 @@ class StudioSession:
 
     def export(self, kind: str, frame: int = 0) -> list[Path]:
         """Write `export/` files: `"json"` (the keyframes), `"glb"`, `"obj"` (one per
-        keyframe, zipped too) or `"sheet"` (the overlay sheet of `frame`)."""
+        keyframe, zipped too), `"sheet"` (the overlay sheet of `frame`) or `"turntable"`
+        (a GIF of the animation turning round the head)."""
         from fit.io.export import export_glb, export_obj
 
         if self.keyframes is None:
@@ -387,4 +388,10 @@ class StudioSession:
             return [
                 atomic_write_bytes(folder / f"{stem}_sheet_{int(at):03d}.png", png_bytes(sheet))
             ]
-        raise HairfitError(f"unknown export {kind!r} (json, glb, obj or sheet)")
+        if kind == "turntable":
+            from fit.api import preview
+
+            gif = folder / f"{stem}_turntable.gif"
+            preview(self.out, out=gif, turntable=True, size=320)
+            return [gif]
+        raise HairfitError(f"unknown export {kind!r} (json, glb, obj, sheet or turntable)")

@@ -178,5 +178,7 @@ def test_fit_edit_refit_cancel_and_export(folder, fast_fit):
     assert objs[0].suffix == ".zip" and len(objs) == 3  # the zip and one OBJ per keyframe
     sheet = s.export("sheet", 1)[0]
     assert sheet.name.endswith("_001.png") and sheet.stat().st_size > 1000
+    gif = s.export("turntable")[0]
+    assert gif.read_bytes()[:6] == b"GIF89a"
     with pytest.raises(HairfitError, match="unknown export"):
         s.export("fbx")
