@@ -202,7 +202,9 @@ class Studio:
         return frame_camera((h, w), (w / 2, h / 2)), None
 
     def _plane(self):
-        """`(centre (3,), size (w, h), px per world unit)` of the drawn frame in the scene."""
+        """The drawn frame in the scene: `(centre (3,), size (w, h), drawing px per scene
+        unit, the head's z)`. It stands behind the head, grown so that from the page's
+        camera (`view_from_drawing`) it covers what the file's camera sees at the head."""
         camera, head = self.camera()
         w, h = camera.image_size
         s = float(camera.matrix[0, 0])
