@@ -321,25 +321,26 @@ def segment_hairstyle(image, face: tuple[float, float] | None = None) -> Hairsty
 C_WEIGHT = 0.5
 
 
-# Weight of the face's word on a lock the cap has no vote with (`_back_or_front`).
+# Weight of the face's word on a lock against the cap (`_back_or_front`).
 _FACE_HINT = 0.2
 
 
 def _back_or_front(labels, votes, hair_ids, cap, face, s):
-    """Order a lock against the cap where no junction between them does: a lock the face
-    covers is a back lock (behind the cap), one that covers the face hangs in front."""
+    """The face's word on a lock against the cap, added to their junction votes (alone
+    where there are none): a lock the face covers is a back lock (behind the cap), one
+    that covers the face hangs in front."""
     relevant = np.zeros(int(labels.max()) + 1, bool)
     relevant[hair_ids] = True
     relevant[face] = True
     fv = junction_votes(labels, 5.0 * s, relevant)
     for i in hair_ids:
-        if i == cap or (i, cap) in votes or (cap, i) in votes:
+        if i == cap:
             continue
         net = fv.get((face, i), 0.0) - fv.get((i, face), 0.0)
         if net > 0:
-            votes[(cap, i)] = _FACE_HINT
+            votes[(cap, i)] = votes.get((cap, i), 0.0) + _FACE_HINT
         elif net < 0:
-            votes[(i, cap)] = _FACE_HINT
+            votes[(i, cap)] = votes.get((i, cap), 0.0) + _FACE_HINT
 
 
 def _votes(labels, relevant, s):
