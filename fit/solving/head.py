@@ -192,18 +192,9 @@ def paint_far_first(meshes, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _frames_at(guide, sub_axes, t):
-    import jax.numpy as jnp
+    from fit.solving.init import guide_frames_np
 
-    from model import guide_frames
-
-    c, ex, ey, ez = (
-        np.asarray(v, np.float64)
-        for v in guide_frames(
-            jnp.asarray(guide, jnp.float32),
-            jnp.asarray(sub_axes, jnp.float32),
-            jnp.asarray(t, jnp.float32),
-        )
-    )
+    c, ex, ey, ez = guide_frames_np(guide, sub_axes, t)
     return c, np.stack([ex, ey, ez], axis=-1)  # rotation: columns e_x, e_y, e_z
 
 

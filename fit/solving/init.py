@@ -67,6 +67,23 @@ class FirstGuess:
     child_offsets: np.ndarray
 
 
+def guide_frames_np(guide, sub_axes, t) -> tuple[np.ndarray, ...]:
+    """`model.guide_frames` from NumPy to NumPy: `(centre, e_x, e_y, e_z)`, each `(len(t), 3)`
+    float64, of the guide with control points `guide` `(c, 3)` at parameters `t`."""
+    import jax.numpy as jnp
+
+    from model import guide_frames
+
+    return tuple(
+        np.asarray(v, np.float64)
+        for v in guide_frames(
+            jnp.asarray(guide, jnp.float32),
+            jnp.asarray(sub_axes, jnp.float32),
+            jnp.asarray(np.asarray(t, np.float64).reshape(-1), jnp.float32),
+        )
+    )
+
+
 def frame_camera(image_size: tuple[int, int], root_xy) -> Camera:
     """The orthographic camera of a fit: y up, `CAMERA_SCALE × min(H, W)` px/unit, origin at
     the root pixel. `image_size` is the target's `(H, W)`."""
@@ -221,23 +238,12 @@ def ratio_guess(target, camera, guide, sub_axes, u, q, default, after=(0.08, 0.1
     `q` of them, their widths in child order (child 0 most along `+L`, `β = 0`) are
     averaged; else `default`.
     """
-    import jax.numpy as jnp
-
-    from model import guide_frames
-
     m = np.asarray(camera.matrix, np.float64)
     reach = 4.0 * max(float(-np.min(target.distance)), 2.0)
     found = []
     for dt in after:
         t = min(u + dt, 0.97)
-        centre, e_x, e_y, _ = (
-            np.asarray(v, np.float64)[0]
-            for v in guide_frames(
-                jnp.asarray(guide, jnp.float32),
-                jnp.asarray(sub_axes, jnp.float32),
-                jnp.asarray([t], jnp.float32),
-            )
-        )
+        centre, e_x, e_y, _ = (v[0] for v in guide_frames_np(guide, sub_axes, [t]))
         c_px = centre @ m[:2, :3].T + m[:2, 3]
         x_px = (centre + e_x) @ m[:2, :3].T + m[:2, 3] - c_px
         x_px /= np.linalg.norm(x_px) + 1e-12
@@ -386,21 +392,14 @@ def child_offsets_toward(
     """
     import jax.numpy as jnp
 
-    from model import Chord, guide_frames, taper
+    from model import Chord, taper
 
     q, c = len(ratios), len(guide)
     tips = np.asarray(target.tips, np.float64).reshape(-1, 2)
     if q < 2 or len(tips) < 2:
         return np.zeros((q, c, 3))
     t_g = u + (1.0 - u) * np.linspace(0.0, 1.0, c)
-    centre, e_x, e_y, e_z = (
-        np.asarray(v, np.float64)
-        for v in guide_frames(
-            jnp.asarray(guide, jnp.float32),
-            jnp.asarray(sub_axes, jnp.float32),
-            jnp.asarray(t_g, jnp.float32),
-        )
-    )
+    centre, e_x, e_y, e_z = guide_frames_np(guide, sub_axes, t_g)
     split_dir = np.cos(beta) * e_x + np.sin(beta) * e_z
     chord = Chord(jnp.float32(a), jnp.float32(b), jnp.asarray(ratios, jnp.float32), beta)
     w_u = float(taper(jnp.asarray([u], jnp.float32), 0.0, exponent)[0])
