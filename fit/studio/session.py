@@ -180,19 +180,23 @@ class StudioSession:
         from fit.extraction.segment import segment_hairstyle
 
         with self.lock:
-            hs = segment_hairstyle(self.image(k), face=(float(x), float(y)))
+            hs = segment_hairstyle(self.frame_path(k), face=(float(x), float(y)))
             self.face = (float(x), float(y))
             self._segmented = {}
             self.save_state()
         return self._edited(k, hs)
 
     def segmentation(self, k: int):
-        """Frame `k` segmented with the face click, the saved edits applied."""
+        """Frame `k` segmented with the face click, the saved edits applied. From the file,
+        as `hairfit segment` does: its transparency tells a figure's surroundings from
+        paper, and its name goes into the messages."""
         from fit.extraction.segment import segment_hairstyle
 
         with self.lock:
             if k not in self._segmented:
-                self._segmented[k] = self._edited(k, segment_hairstyle(self.image(k), self.face))
+                self._segmented[k] = self._edited(
+                    k, segment_hairstyle(self.frame_path(k), self.face)
+                )
             return self._segmented[k]
 
     def _edited(self, k, hs):

@@ -128,6 +128,20 @@ def test_merge_split_and_children_keep_labels_as_depths(folder):
         apply_edits(hs, [{"op": "paint"}])
 
 
+def test_a_figure_on_transparent_paper_is_segmented_as_hairfit_segment_does(tmp_path):
+    """A real drawing whose surroundings are transparent: composited onto white they read
+    as skin-coloured paper, and the face click was refused as "on the background"."""
+    from fit.extraction.segment import segment_hairstyle
+
+    real = ROOT / "data" / "real" / "morevna-saha-head-45-left.png"
+    face = (380.0, 450.0)  # from its _locks.json
+    shutil.copy(real, tmp_path / real.name)
+    s = StudioSession(tmp_path, [real.name])
+    assert np.array_equal(s.set_face(*face).labels, segment_hairstyle(real, face=face).labels)
+    with pytest.raises(HairfitError, match=real.name):  # messages name the file
+        s.set_face(1.0, 1.0)
+
+
 def test_ratios_keep_their_sum():
     r = _ratios_with(np.array([0.5, 0.3, 0.2]), 0, 0.8)
     assert r[0] == pytest.approx(0.8) and r.sum() == pytest.approx(1.0)
