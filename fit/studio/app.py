@@ -58,6 +58,10 @@ def lock_colours(kf) -> dict[str, tuple[int, int, int]]:
     return out
 
 
+def _locks(n: int) -> str:
+    return f"{n} lock" if n == 1 else f"{n} locks"
+
+
 class Studio:
     """The viser server and its page over one `StudioSession`."""
 
@@ -289,7 +293,7 @@ class Studio:
 
     def _locks_summary(self, hs) -> str:
         locks = [r for r in hs.regions if r.kind == "lock"]
-        rows = [f"**{len(locks)} locks found** (and {len(hs.regions) - len(locks)} cap)", ""]
+        rows = [f"**{_locks(len(locks))} found** (and {len(hs.regions) - len(locks)} cap)", ""]
         rows += ["| label | depth | children |", "|---|---|---|"]
         rows += [f"| {r.label}{' (cap)' if r.kind == 'cap' else ''} | {r.depth} | {r.children} |"
                  for r in hs.regions]  # fmt: skip
@@ -377,7 +381,7 @@ class Studio:
             self._draw_frame()
             hs = self.session.segmentation(self.frame)
             locks = sum(r.kind == "lock" for r in hs.regions)
-            self.say(f"{locks} locks found on frame {self.frame}. Press fit, or fix them first.")
+            self.say(f"{_locks(locks)} found on frame {self.frame}. Press fit, or fix them first.")
             self.click_mode.value = CLICK_MODES[1]
             return
         hs = self.session.segmentation(self.frame)
