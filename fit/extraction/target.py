@@ -55,6 +55,9 @@ class Target:
             whole pixels), and with every gap its strokes fill shut; what
             `fit.solving.settings.SolveSettings.outlined` fits. None where no drawing was
             seen.
+        hidden: ``(H, W)`` bool, where nearer hair hides the lock (a hairstyle's nearer
+            locks): the fit counts coverage there neither against it nor for it, so a bundle
+            may run on under them. None: nothing hidden.
     """
 
     mask: np.ndarray
@@ -68,6 +71,7 @@ class Target:
     image_size: tuple[int, int]
     inner_lines: np.ndarray | None = None
     outlined_distance: np.ndarray | None = None
+    hidden: np.ndarray | None = None
 
     @property
     def area(self) -> int:
@@ -239,6 +243,14 @@ def _march(mask: np.ndarray, start: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.array([pos[1] + 0.5, pos[0] + 0.5])
 
 
+def signed_distance(mask: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 pixels from each pixel centre to the mask's boundary: negative
+    inside, positive outside (`Target.distance`)."""
+    dist_in = ndi.distance_transform_edt(mask)
+    dist_out = ndi.distance_transform_edt(~mask)
+    return np.where(mask, -(dist_in - 0.5), dist_out - 0.5).astype(np.float32)
+
+
 def target_from_mask(
     mask: np.ndarray, root: tuple[float, float] | None = None, name: str = "mask"
 ) -> Target:
@@ -270,8 +282,7 @@ def target_from_mask(
     contour = np.stack([outer[:, 1] - 1 + 0.5, outer[:, 0] - 1 + 0.5], axis=1)
 
     dist_in = ndi.distance_transform_edt(mask)
-    dist_out = ndi.distance_transform_edt(~mask)
-    distance = np.where(mask, -(dist_in - 0.5), dist_out - 0.5).astype(np.float32)
+    distance = signed_distance(mask)
 
     # Skeleton of a lightly smoothed mask (fewer spurs from pixel steps), with the thin
     # parts that smoothing would erase (tips a pixel or two wide) put back.

@@ -5,9 +5,11 @@ lock is fitted *alone* against its own visible region with the single-lock solve
 (`fit.solving.solve.fit_frame`), in the image plane, through one orthographic camera for
 the whole file; the cap is a bundle of `kind="cap"` fitted the same way. Then every
 bundle is placed in depth on the head ellipsoid (`fit.solving.head.place_bundles`), which
-an orthographic camera does not see, in the segmentation's depth order. Neighbours are
-not in each lock's loss and there is no soft z-buffer ownership term yet: a far lock is
-fitted to its visible part only (where a near one hides it, its bundle stops short).
+an orthographic camera does not see, in the segmentation's depth order. Ownership comes
+from the segmentation's depth order, not from a soft z-buffer: the hair nearer than a
+lock hides it, and there the lock's fit counts coverage neither for nor against it
+(`fit.extraction.target.Target.hidden`), so a far bundle may run on under a near one and
+a lock seen in two pieces is fitted to both. There is no joint solve over all bundles.
 
 Through a sequence, each frame's locks are matched to the previous frame's painted
 bundles (Hungarian on IoU, `scipy.optimize.linear_sum_assignment`); a matched bundle
@@ -22,7 +24,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -57,6 +59,8 @@ tube, or one fanning into children, fitted the dome's outline looser)."""
 MIN_CAP_HALF_PX = 30
 MIN_LOCK_PX = 20
 """A lock region smaller than this (pixels) gets no bundle: too small to fit a guide to."""
+HIDDEN_GROW_PX = 2
+"""How far (px) past a nearer region's edge a farther bundle is free (`_hidden_by_nearer`)."""
 
 
 # ------------------------------------------------------------------ segmentation records
@@ -209,17 +213,17 @@ class _Track:
         return Bundle(self.name, self.topology, a, b, peak, exponent, list(kfs), self.kind)  # type: ignore[arg-type]
 
 
-def _fit_region(region, camera, settings, track: _Track | None, q: int):
-    """Fit one region alone (block-coordinate): a first guess, or warm from `track`."""
+def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=None):
+    """Fit one region alone (block-coordinate): a first guess, or warm from `track`.
+    `hidden`: where nearer hair hides it (`_region_target`)."""
     import equinox as eqx
 
-    from fit.extraction.target import target_from_mask
     from fit.solving.init import first_guess
     from fit.solving.loss import encode
     from fit.solving.sequence import _params_of_keyframe
     from fit.solving.solve import fit_frame
 
-    target = target_from_mask(region.mask, root=_root_on(region))
+    target = _region_target(region, hidden)
     hidden = settings.line.hidden_gap
     if track is None:
         guess = first_guess(target, camera, children=q, hidden_gap=hidden)
@@ -247,6 +251,37 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int):
         k.ratios / k.ratios.sum(), k.beta, k.child_offsets,
     )  # fmt: skip
     return topology, shape, keyframe, result
+
+
+def _region_target(region, hidden=None):
+    """The fit's target of a region: its visible mask, every piece of it (a lock cut in two
+    by a nearer one), with the nearer hair over it `hidden` (free: neither for nor against).
+    The guide's first guess follows the pieces bridged through the hair between them."""
+    from fit.extraction.target import signed_distance, target_from_mask
+
+    visible = np.asarray(region.mask, bool)
+    if hidden is None or not hidden.any():
+        return target_from_mask(visible, root=_root_on(region))
+    hidden = hidden & ~visible
+    whole = visible
+    if cv2.connectedComponents(visible.astype(np.uint8))[0] > 2:
+        hull = np.zeros(visible.shape, np.uint8)
+        cv2.fillConvexPoly(hull, cv2.convexHull(cv2.findNonZero(visible.astype(np.uint8))), 1)
+        whole = visible | (hidden & hull.astype(bool))
+    target = target_from_mask(whole, root=_root_on(region))
+    return replace(target, mask=visible, distance=signed_distance(visible), hidden=hidden)
+
+
+def _hidden_by_nearer(region, regions, grow: int = HIDDEN_GROW_PX) -> np.ndarray:
+    """Where the regions nearer than `region` lie, grown by `grow` px (the line between
+    them, drawn on the nearer one's edge, hides the far one too)."""
+    nearer = np.zeros(np.asarray(region.mask).shape, np.uint8)
+    for r in regions:
+        if r.depth > region.depth:
+            nearer |= np.asarray(r.mask, np.uint8)
+    if grow > 0:
+        nearer = cv2.dilate(nearer, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+    return nearer.astype(bool)
 
 
 def _root_on(region) -> tuple[float, float]:
@@ -418,7 +453,10 @@ def fit_hairstyle(
         for j, (region, track, kind) in enumerate(work):
             cap = kind != "lock"
             q = 1 if cap else int(np.clip(region.children, 1, MAX_CHILDREN))
-            topology, shape, keyframe, result = _fit_region(region, camera, settings, track, q)
+            hidden = _hidden_by_nearer(region, hs.regions)
+            topology, shape, keyframe, result = _fit_region(
+                region, camera, settings, track, q, hidden
+            )
             keyframe = Keyframe(float(k), *[getattr(keyframe, f) for f in
                                  ("control_points", "sub_axes", "u", "ratios", "beta", "child_offsets")])  # fmt: skip
             if track is None:

@@ -161,6 +161,12 @@ def make_data(
     r0 = 0.05 * min(hr, wr)
     area = max(float(mask.sum()), 1.0)
     weight = np.sqrt(1.0 + weights.boundary * np.abs(dist) / r0) / np.sqrt(area)
+    if target.hidden is not None:  # under nearer hair: neither for nor against
+        hidden = target.hidden.astype(np.float32)
+        if window:
+            hidden = _crop(hidden, x0, y0, side, "constant")
+        hidden = cv2.resize(hidden, (wr, hr), interpolation=cv2.INTER_AREA)
+        weight = weight * (1.0 - hidden * (1.0 - mask))
     matrix[0] *= wr / w
     matrix[1] *= hr / h
     q = params.ratio_logits.shape[0]

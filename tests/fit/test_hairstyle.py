@@ -160,3 +160,37 @@ def test_lock_colour_sheet(fitted):
     assert sheet.shape == (SIZE, 3 * SIZE, 3)
     front, side = sheet[:, SIZE : 2 * SIZE], sheet[:, 2 * SIZE :]
     assert (front.min(axis=2) < 200).sum() > 200 and (side.min(axis=2) < 200).sum() > 50
+
+
+def test_a_far_lock_is_free_under_a_nearer_one_and_fitted_to_both_pieces():
+    from fit.solving.hairstyle import TruthRegion, _hidden_by_nearer, _region_target
+    from fit.solving.init import first_guess, frame_camera
+    from fit.solving.loss import LossWeights, encode
+    from fit.solving.stage_data import make_data
+
+    size = 160
+    near = np.zeros((size, size), bool)
+    near[70:90, 30:130] = True
+    far = np.zeros((size, size), bool)
+    far[20:140, 70:90] = True
+    far &= ~near  # two pieces, above and below the nearer band
+    regions = [TruthRegion(1, "lock", far, 0, 1, (80.0, 20.5), [(80.0, 139.5)]),
+               TruthRegion(2, "lock", near, 1, 1, (30.5, 80.0), [(129.5, 80.0)])]  # fmt: skip
+    hidden = _hidden_by_nearer(regions[0], regions)
+    assert hidden[70:90, 30:130].all() and not hidden[near.shape[0] - 1].any()
+    assert not _hidden_by_nearer(regions[1], regions).any()  # nothing is nearer than it
+
+    target = _region_target(regions[0], hidden)
+    assert np.array_equal(target.mask, far)  # both pieces, not the larger alone
+    rows = np.nonzero(target.skeleton)[0]
+    assert rows.min() < 40 and rows.max() > 120  # the guide runs on through the band
+    assert not (target.hidden & far).any()
+
+    camera = frame_camera((size, size), (80.0, 80.0))
+    guess = first_guess(target, camera)
+    data = make_data(target, camera, size, encode(guess), LossWeights())
+    weight = np.asarray(data.weight)
+    assert weight[80, 50] == 0.0 and weight[80, 80] == 0.0  # under the band: free
+    assert weight[80, 10] > 0.0 and weight[30, 80] > 0.0  # paper and the lock: counted
+    plain = make_data(_region_target(regions[0]), camera, size, encode(guess), LossWeights())
+    assert np.asarray(plain.weight)[80, 50] > 0.0  # without the hidden mask it counts

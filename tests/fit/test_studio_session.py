@@ -37,12 +37,11 @@ def folder(tmp_path):
 def fast_fit(monkeypatch):
     """`_fit_region` as its first guess (no solve, no compile)."""
     import fit.solving.hairstyle as hairstyle
-    from fit.extraction.target import target_from_mask
     from fit.io.keyframes import Keyframe
     from fit.solving.init import first_guess
 
-    def guess(region, camera, settings, track, q):
-        target = target_from_mask(region.mask, root=hairstyle._root_on(region))
+    def guess(region, camera, settings, track, q, hidden=None):
+        target = hairstyle._region_target(region, hidden)
         g = first_guess(target, camera, children=track.topology.children if track else q)
         k = Keyframe(0.0, g.control_points, g.sub_axes, g.u, g.ratios, g.beta, g.child_offsets)
         topology = track.topology if track else g.topology
