@@ -155,6 +155,21 @@ def _guess_face(labels, ink, bg_alpha, lab_big, s, name):
     return (int(r), int(c))
 
 
+def necks(labels, cont, face, hair_ids, background) -> list[int]:
+    """The regions told from hair already (skin or paper) that meet the face region
+    `face` and lie under it: the neck (in line art the paper between its lines, often
+    cut in two by the frame's border or a lock)."""
+    rows = np.nonzero(labels[::2] == face)[0] * 2
+    below = rows.max() - 0.15 * (rows.max() - rows.min())
+    cy, _cx = _centroids(labels, len(cont))
+    hair_now = set(hair_ids)
+    return [
+        int(j)
+        for j in np.nonzero(cont[face])[0]
+        if j not in hair_now and j != background and j != face and cy[j] > below
+    ]
+
+
 def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, cap, face_ids, cont):
     """In line art, the parts of the face seen between locks (white like the hair): inside
     the ellipse of the face's outline and behind every hair region they touch; the neck
@@ -177,6 +192,14 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
     if cap is not None:
         capm = cv2.dilate((labels == cap).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         cont_cap = np.bincount(labels[capm], minlength=len(cont_cap))
+    # The neck already told from hair (`_classify`): a region across its side line that
+    # also meets paper along a fifth of its border (its own outline, its tips) is not the
+    # neck, though it lies in the strip under the face: a back lock behind the neck.
+    known_necks = necks(labels, cont, f, hair_ids, background)
+    paper = np.ones(len(cont), bool)
+    paper[list(hair_ids)] = False
+    paper[face_ids] = False
+    paper[known_necks] = False
     net: dict = {}
     for (a, b), v in votes.items():
         net[(a, b)] = net.get((a, b), 0.0) + v
@@ -190,6 +213,9 @@ def _drop_face_pieces(labels, hair_ids, relevant, votes, face_rc, background, ca
         # The neck: mostly in the strip under the face, off the cap.
         in_strip = (np.abs(xx - ex) < 0.35 * ea) & (yy > ey + 0.35 * eb)
         neck = in_strip.mean() > 0.6 and cont_cap[i] == 0
+        own_line = cont[i, paper].sum() > 0.2 * cont[i].sum()
+        beside_neck = cont[i, known_necks].sum() > 0 and own_line
+        neck = neck and not beside_neck
         # An eye half under a bang: a small, round region inside the face.
         eye = (
             (m & ell).sum() >= 0.8 * n_px
