@@ -102,8 +102,32 @@ def _classify(labels, ink, bg_alpha, lab_big, face_rc, s, name, pick_hair=True):
     hair = ~not_hair & ~face
     if ref is not None and hair.any() and pick_hair:
         tol = float(np.clip(0.8 * _hue_de(ref, paper), 10.0, 25.0))
-        hair &= _hue_de(colour, ref) < tol
+        hair &= (_hue_de(colour, ref) < tol) | _shade_of(colour, ref)
     return hair, face, background, area, cont, colour, line_art
+
+
+def _shade_of(colour: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Per Lab colour, whether it is a shadow tone of the saturated colour `ref`: its hue
+    angle, darker, its chroma shrunk with it (a multiplied shade of a strong green leaves
+    `_hue_de`'s reach while its hue stays put)."""
+    c_ref = float(np.hypot(ref[1], ref[2]))
+    if c_ref < _SHADE_MIN_CHROMA:
+        return np.zeros(len(colour), bool)
+    c = np.hypot(colour[:, 1], colour[:, 2])
+    turn = np.abs(np.angle(np.exp(1j * (np.arctan2(colour[:, 2], colour[:, 1])
+                                        - np.arctan2(ref[2], ref[1])))))  # fmt: skip
+    dark = ref[0] - colour[:, 0]
+    return (
+        (turn < np.radians(10.0))
+        & (dark > -2.0)
+        & (dark < 45.0)
+        & (c > 0.4 * c_ref)
+        & (c < 1.1 * c_ref)
+    )
+
+
+# The least chroma of a hair colour whose shades are told by their hue (`_shade_of`).
+_SHADE_MIN_CHROMA = 20.0
 
 
 def _circularity(mask: np.ndarray) -> float:

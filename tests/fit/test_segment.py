@@ -97,6 +97,23 @@ def test_hair_as_dark_as_ink_or_as_pale_as_paper(hair):
     assert sc["median_iou"] >= 0.8, sc
 
 
+def test_a_lock_drawn_all_in_the_shadow_tone_is_hair():
+    # Seed 70000 (cel): two strands and a back lock painted wholly in the green's shadow
+    # tone, darker and less saturated than `_hue_de` reaches: 0.862 before `_shade_of`.
+    _, _, _, _, sc = _run(70000, "cel")
+    assert sc["hair_iou"] >= 0.94, sc
+
+
+def test_shade_of_a_saturated_colour_keeps_its_hue():
+    from fit.extraction.hair import _shade_of
+    from fit.extraction.ink import _lab
+
+    rgb = np.array([[[60, 200, 40], [42, 140, 28], [120, 120, 120], [230, 190, 170]]], np.uint8)
+    lab = _lab(rgb)[0].astype(float)
+    assert _shade_of(lab, lab[0]).tolist() == [True, True, False, False]
+    assert not _shade_of(lab, lab[2]).any()  # grey hair: no hue to go by
+
+
 def test_locks_off_the_frame_are_hair():
     _, labels, truth, hs, sc = _run(7501, "cel", zoom=1.5)
     border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
