@@ -1,15 +1,20 @@
 """Whole hairstyles: segmented locks → bundles on a head, frame by frame (hairstyle.md, "Data flow", "Through a sequence").
 
-A first version of `hairstyle.md`'s joint solve, block-coordinate at its simplest: each
-lock is fitted *alone* against its own visible region with the single-lock solve
-(`fit.solving.solve.fit_frame`), in the image plane, through one orthographic camera for
-the whole file; the cap is a bundle of `kind="cap"` fitted the same way. Then every
-bundle is placed in depth on the head ellipsoid (`fit.solving.head.place_bundles`), which
-an orthographic camera does not see, in the segmentation's depth order. Ownership comes
-from the segmentation's depth order, not from a soft z-buffer: the hair nearer than a
-lock hides it, and there the lock's fit counts coverage neither for nor against it
-(`fit.extraction.target.Target.hidden`), so a far bundle may run on under a near one and
-a lock seen in two pieces is fitted to both. There is no joint solve over all bundles.
+Each lock is fitted in the image plane with the single-lock solve
+(`fit.solving.solve.fit_frame`), through one orthographic camera for the whole file; the
+cap is two bundles of `kind="cap"` fitted the same way. Then every bundle is placed in
+depth on the head ellipsoid (`fit.solving.head.place_bundles`), which an orthographic
+camera does not see, in the segmentation's depth order.
+
+`hairstyle.md`'s joint loss is minimised block by block, not in one solve: the bundles'
+silhouettes are composited in the segmentation's depth order (the nearer one owns the
+pixel, a hard z-order rather than a soft z-buffer), each bundle's visible part scored
+against its region and the whole against the hair. The first pass takes the nearer
+*regions* as what hides a lock (there its fit counts coverage neither for nor against
+it, `fit.extraction.target.Target.hidden`, so a far bundle may run on under a near one
+and a lock seen in two pieces is fitted to both); then `sweeps` Gauss-Seidel sweeps refit
+each bundle, nearest first, against its exact per-pixel target with the others' fitted
+silhouettes held (`_joint_target`).
 
 Through a sequence, each frame's locks are matched to the previous frame's painted
 bundles (Hungarian on IoU, `scipy.optimize.linear_sum_assignment`); a matched bundle
@@ -60,6 +65,11 @@ MIN_CAP_HALF_PX = 30
 MIN_LOCK_PX = 20
 """A lock region smaller than this (pixels) gets no bundle: too small to fit a guide to."""
 HIDDEN_GROW_PX = 2
+JOINT_HAIR = 0.5
+JOINT_SWEEPS = 1
+"""Gauss-Seidel sweeps on the joint loss after the first, block-by-block fit
+(`_joint_sweeps`); on the bench's 8 frames a second sweep gained lock IoU, lost hair IoU."""
+"""Weight of the hair-mass term against each bundle's visible-part term (`_joint_target`)."""
 """How far (px) past a nearer region's edge a farther bundle is free (`_hidden_by_nearer`)."""
 
 
@@ -284,6 +294,88 @@ def _hidden_by_nearer(region, regions, grow: int = HIDDEN_GROW_PX) -> np.ndarray
     return nearer.astype(bool)
 
 
+def _joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou):
+    """Gauss-Seidel sweeps on the joint loss (`_joint_target`), nearest bundle first, each
+    refitted from its keyframe through the last stage with the others held."""
+    from fit.solving.sequence import _params_of_keyframe
+    from fit.solving.solve import fit_frame
+
+    items = list(fitted)
+    order = [t.depth for t, _ in items]
+    regions = [np.asarray(region_of[t.name].mask, bool) for t, _ in items]
+    hair = np.asarray(hs.labels) > 0
+
+    def cover(t, kf):
+        return paint_far_first([bundle_mesh(t.bundle([kf]), kf)], camera)[0] > 0
+
+    covers = [cover(t, kf) for t, kf in items]
+    last = replace(settings, stages=settings.stages[-1:])
+    for _ in range(sweeps):
+        for j in sorted(range(len(items)), key=lambda i: -order[i]):
+            t, kf = items[j]
+            region = region_of[t.name]
+            base = _region_target(region, _hidden_by_nearer(region, hs.regions))
+            target = _joint_target(j, covers, order, regions, hair, base)
+            start = _params_of_keyframe(kf, t.bundle([kf]))
+            result = fit_frame(target, camera, t.topology, start, last, shape_free=False,
+                               b_over_a=t.shape[1] / t.shape[0], multistart=False)  # fmt: skip
+            r = result.keyframe
+            kf = Keyframe(kf.frame, r.control_points, r.sub_axes, float(np.clip(r.u, 0.0, 1.0)),
+                          r.ratios / r.ratios.sum(), r.beta, r.child_offsets)  # fmt: skip
+            items[j] = (t, kf)
+            covers[j] = cover(t, kf)
+            fit_iou[t.name] = _iou(covers[j], regions[j])
+    return items
+
+
+def _joint_target(j, covers, order, regions, hair, base):
+    """Bundle `j`'s target with the others held (one Gauss-Seidel step on the joint loss).
+
+    The joint loss composites the bundles' hard silhouettes `covers` in the depth `order`
+    (larger nearer): each bundle's visible part against its region, and the whole against
+    the `hair` (weight `JOINT_HAIR`). With the others held it is, per pixel, `α (s − β/α)²`
+    in bundle `j`'s coverage `s`: its own term where nothing nearer covers the pixel
+    (target: its region), a farther bundle's term where that one shows there (target: not
+    to hide what is that one's region, to hide its overshoot), the hair term where no
+    other covers it. The pixel's target is `β/α > ½`, and it is free where `α = 0` or the
+    terms pull evenly. `base` is the target of the first sweep (its root and tips kept).
+    """
+    n = len(covers)
+    alpha = np.zeros(hair.shape, np.float32)
+    beta = np.zeros(hair.shape, np.float32)
+    nearer_j = np.zeros(hair.shape, bool)
+    others = np.zeros(hair.shape, bool)
+    for k in range(n):
+        if k != j:
+            others |= covers[k]
+            if order[k] > order[j]:
+                nearer_j |= covers[k]
+    own = ~nearer_j
+    alpha += own
+    beta += own & regions[j]
+    for f in range(n):
+        if f == j or order[f] >= order[j]:
+            continue
+        shown = covers[f].copy()
+        for k in range(n):
+            if k not in (j, f) and order[k] > order[f]:
+                shown &= ~covers[k]
+        alpha += shown
+        beta += shown & ~regions[f]
+    free_of_others = ~others
+    alpha += JOINT_HAIR * free_of_others
+    beta += JOINT_HAIR * (free_of_others & hair)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.where(alpha > 0, beta / np.maximum(alpha, 1e-9), 0.5)
+    mask = m > 0.5 + 1e-6
+    hidden = (alpha == 0) | (np.abs(m - 0.5) <= 1e-6)
+    if not mask.any():
+        return base
+    from fit.extraction.target import signed_distance
+
+    return replace(base, mask=mask, distance=signed_distance(mask), hidden=hidden & ~mask)
+
+
 def _root_on(region) -> tuple[float, float]:
     """The region's root, moved onto its visible mask where it lies off it (a back lock's
     root hidden behind the face): the nearest visible pixel."""
@@ -361,6 +453,7 @@ def fit_hairstyle(
     fps: float = 24.0,
     on_progress: Callable[[HairstyleFrameReport], None] | None = None,
     on_lock: Callable[[int, int, int, float], None] | None = None,
+    sweeps: int = JOINT_SWEEPS,
 ) -> FitHairstyle:
     """Fit whole hairstyles through `frames` (paths or arrays), one keyframe per frame.
 
@@ -375,6 +468,7 @@ def fit_hairstyle(
         on_lock: called after each bundle's solve with `(frame index, bundle index in the
             frame, bundle count, 1 − fit IoU)`; it may raise to stop between two bundles (the
             frames finished before stay written).
+        sweeps: Gauss-Seidel sweeps on the joint loss after the first fit (0: none).
     """
     frames = list(frames)
     if not frames:
@@ -475,6 +569,8 @@ def fit_hairstyle(
             region_of[track.name] = region
             if on_lock is not None:
                 on_lock(k, j, len(work), 1.0 - float(result.iou))
+        if sweeps > 0 and len(fitted) > 1:
+            fitted = _joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou)
         if k == 0 and head is not None and not resume_head:
             # The file's head takes in the fitted roots too (its centre, and so the camera,
             # stay): every root of the first frame can then sit on its surface.

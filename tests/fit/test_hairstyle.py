@@ -194,3 +194,31 @@ def test_a_far_lock_is_free_under_a_nearer_one_and_fitted_to_both_pieces():
     assert weight[80, 10] > 0.0 and weight[30, 80] > 0.0  # paper and the lock: counted
     plain = make_data(_region_target(regions[0]), camera, size, encode(guess), LossWeights())
     assert np.asarray(plain.weight)[80, 50] > 0.0  # without the hidden mask it counts
+
+
+def test_the_joint_target_of_a_bundle_with_the_others_held():
+    from fit.solving.hairstyle import TruthRegion, _joint_target, _region_target
+
+    size = 40
+    far, near = np.zeros((size, size), bool), np.zeros((size, size), bool)
+    far[5:35, 5:20] = True
+    near[5:35, 20:30] = True
+    hair = far | near
+    s_far = far.copy()
+    s_far[5:35, 20:25] = True  # runs on under the near bundle
+    s_far[36:39, 5:20] = True  # and overshoots its region off the hair
+    s_near = near.copy()
+    s_near[5:35, 17:20] = True  # overshoots onto the far region
+    covers, order, regions = [s_far, s_near], [0, 1], [far, near]
+    base = [_region_target(TruthRegion(i + 1, "lock", r, order[i], 1, (12.0, 5.5), []))
+            for i, r in enumerate(regions)]  # fmt: skip
+
+    t_far = _joint_target(0, covers, order, regions, hair, base[0])
+    assert t_far.hidden[s_near].all()  # under the near bundle: free
+    assert np.array_equal(t_far.mask & ~s_near, far & ~s_near)
+
+    t_near = _joint_target(1, covers, order, regions, hair, base[1])
+    assert t_near.mask[near].all()
+    assert not t_near.mask[5:35, 17:20].any()  # hiding the far one's region: wrong
+    assert not t_near.hidden[5:35, 17:20].any()
+    assert t_near.hidden[36:39, 5:20].all()  # hiding its overshoot is as good as not
