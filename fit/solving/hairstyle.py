@@ -45,11 +45,13 @@ from fit.solving.head import (
     place_bundles,
     plausibility,
 )
+from fit.solving.loss import LossWeights
 from fit.solving.settings import SolveSettings, Stage
 
 HAIRSTYLE_SETTINGS = SolveSettings(
     stages=(Stage(128, 0.3, 60), Stage(256, 0.02, 250)),
     starts=((0.0, 0.0), (0.4, 0.0)),
+    weights=LossWeights(reversal=1.0),
 )
 """The default per-lock solve: short, two `(β, u)` starts instead of five. On 384² truth
 frames (2 shared CPU cores, compiles cached) 250 steps at 256² gave a lock IoU median

@@ -60,6 +60,9 @@ class LossWeights:
     temporal: float = 0.3
     inner: float = 0.0
     """The drawing's inner lines (`inner_line_residuals`); 0 leaves them out of the loss."""
+    reversal: float = 0.0
+    """The guide's control polygon turning back on itself in the image (`guide_reversals`);
+    0 leaves it out of the loss."""
 
 
 class FitParams(eqx.Module):
@@ -315,6 +318,16 @@ def _pose_vector(params: FitParams) -> Float[Array, " n"]:
     )
 
 
+def guide_reversals(control_points) -> Float[Array, " n"]:
+    """Per inner control point, how far the polygon turns back there in the image plane:
+    `relu(−cos)` of the angle between its two steps (0 up to a right angle, 1 reversed).
+    A silhouette is matched as well by a guide that runs out and back inside it."""
+    d = control_points[1:, :2] - control_points[:-1, :2]
+    dot = jnp.sum(d[:-1] * d[1:], axis=1)
+    norm = jnp.sqrt(jnp.sum(d[:-1] ** 2, axis=1) * jnp.sum(d[1:] ** 2, axis=1) + 1e-12)
+    return jax.nn.relu(-dot / norm)
+
+
 def residuals(
     topology: Topology,
     weights: LossWeights,
@@ -341,6 +354,8 @@ def residuals(
         _pose_vector(params) - _pose_vector(data.previous)
     )
     parts = [silhouette, root, tips, smooth, depth, ratio, temporal]
+    if weights.reversal > 0:
+        parts.append(weights.reversal * guide_reversals(params.control_points))
     if weights.inner > 0 and data.inner_weight.size:
         xy = project_xy(data.matrix, vertices)
         parts.append(weights.inner * inner_line_residuals(topology, xy, data))

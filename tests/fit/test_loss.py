@@ -111,3 +111,17 @@ def test_differenced_mesh_jacobian_matches_reverse_mode(setup, monkeypatch):
     error = float(jnp.linalg.norm(differenced - reverse) / jnp.linalg.norm(reverse))
     assert error < 1e-3, error
     np.testing.assert_allclose(differenced, reverse, atol=2e-3 * float(jnp.max(jnp.abs(reverse))))
+
+
+def test_guide_reversals_score_a_polygon_turning_back():
+    from fit.solving.loss import guide_reversals
+
+    straight = jnp.array([[0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.1, -2.0, 0.0], [0.3, -3.0, 0.0]])
+    out_and_back = jnp.array(
+        [[0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, -0.5, 0.3], [0.5, -0.5, 0.0]]
+    )
+    assert np.allclose(guide_reversals(straight), 0.0)
+    r = np.asarray(guide_reversals(out_and_back))
+    assert r[0] == pytest.approx(1.0) and r[1] == pytest.approx(0.0)  # reversed, then a right angle
+    grad = jax.grad(lambda cp: jnp.sum(guide_reversals(cp) ** 2))(out_and_back + 1e-3)
+    assert np.isfinite(np.asarray(grad)).all()
