@@ -14,7 +14,7 @@ against its region and the whole against the hair. The first pass takes the near
 it, `fit.extraction.target.Target.hidden`, so a far bundle may run on under a near one
 and a lock seen in two pieces is fitted to both); then `sweeps` Gauss-Seidel sweeps refit
 each bundle, nearest first, against its exact per-pixel target with the others' fitted
-silhouettes held (`_joint_target`).
+silhouettes held (`fit.solving.joint.joint_target`).
 
 Through a sequence, each frame's locks are matched to the previous frame's painted
 bundles (Hungarian on IoU, `scipy.optimize.linear_sum_assignment`); a matched bundle
@@ -29,7 +29,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -37,6 +37,7 @@ import numpy as np
 
 from fit.errors import HairfitError
 from fit.io.keyframes import Bundle, Camera, Keyframe, KeyframeFile, load_keyframes, save_keyframes
+from fit.scoring import iou as _iou
 from fit.solving.head import (
     bundle_mesh,
     head_ellipse_px,
@@ -45,6 +46,7 @@ from fit.solving.head import (
     place_bundles,
     plausibility,
 )
+from fit.solving.joint import JOINT_SWEEPS, hidden_by_nearer, joint_sweeps, region_target
 from fit.solving.loss import LossWeights
 from fit.solving.settings import SolveSettings, Stage
 
@@ -66,13 +68,6 @@ tube, or one fanning into children, fitted the dome's outline looser)."""
 MIN_CAP_HALF_PX = 30
 MIN_LOCK_PX = 20
 """A lock region smaller than this (pixels) gets no bundle: too small to fit a guide to."""
-HIDDEN_GROW_PX = 2
-JOINT_HAIR = 0.5
-JOINT_SWEEPS = 1
-"""Gauss-Seidel sweeps on the joint loss after the first, block-by-block fit
-(`_joint_sweeps`); on the bench's 8 frames a second sweep gained lock IoU, lost hair IoU."""
-"""Weight of the hair-mass term against each bundle's visible-part term (`_joint_target`)."""
-"""How far (px) past a nearer region's edge a farther bundle is free (`_hidden_by_nearer`)."""
 
 
 # ------------------------------------------------------------------ segmentation records
@@ -227,7 +222,7 @@ class _Track:
 
 def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=None):
     """Fit one region alone (block-coordinate): a first guess, or warm from `track`.
-    `hidden`: where nearer hair hides it (`_region_target`)."""
+    `hidden`: where nearer hair hides it (`fit.solving.joint.region_target`)."""
     import equinox as eqx
 
     from fit.solving.init import first_guess
@@ -235,7 +230,7 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=N
     from fit.solving.sequence import _params_of_keyframe
     from fit.solving.solve import fit_frame
 
-    target = _region_target(region, hidden)
+    target = region_target(region, hidden)
     hidden = settings.line.hidden_gap
     if track is None:
         guess = first_guess(target, camera, children=q, hidden_gap=hidden)
@@ -263,132 +258,6 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=N
         k.ratios / k.ratios.sum(), k.beta, k.child_offsets,
     )  # fmt: skip
     return topology, shape, keyframe, result
-
-
-def _region_target(region, hidden=None):
-    """The fit's target of a region: its visible mask, every piece of it (a lock cut in two
-    by a nearer one), with the nearer hair over it `hidden` (free: neither for nor against).
-    The guide's first guess follows the pieces bridged through the hair between them."""
-    from fit.extraction.target import signed_distance, target_from_mask
-
-    visible = np.asarray(region.mask, bool)
-    if hidden is None or not hidden.any():
-        return target_from_mask(visible, root=_root_on(region))
-    hidden = hidden & ~visible
-    whole = visible
-    if cv2.connectedComponents(visible.astype(np.uint8))[0] > 2:
-        hull = np.zeros(visible.shape, np.uint8)
-        cv2.fillConvexPoly(hull, cv2.convexHull(cv2.findNonZero(visible.astype(np.uint8))), 1)
-        whole = visible | (hidden & hull.astype(bool))
-    target = target_from_mask(whole, root=_root_on(region))
-    return replace(target, mask=visible, distance=signed_distance(visible), hidden=hidden)
-
-
-def _hidden_by_nearer(region, regions, grow: int = HIDDEN_GROW_PX) -> np.ndarray:
-    """Where the regions nearer than `region` lie, grown by `grow` px (the line between
-    them, drawn on the nearer one's edge, hides the far one too)."""
-    nearer = np.zeros(np.asarray(region.mask).shape, np.uint8)
-    for r in regions:
-        if r.depth > region.depth:
-            nearer |= np.asarray(r.mask, np.uint8)
-    if grow > 0:
-        nearer = cv2.dilate(nearer, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
-    return nearer.astype(bool)
-
-
-def _joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou):
-    """Gauss-Seidel sweeps on the joint loss (`_joint_target`), nearest bundle first, each
-    refitted from its keyframe through the last stage with the others held."""
-    from fit.solving.sequence import _params_of_keyframe
-    from fit.solving.solve import fit_frame
-
-    items = list(fitted)
-    order = [t.depth for t, _ in items]
-    regions = [np.asarray(region_of[t.name].mask, bool) for t, _ in items]
-    hair = np.asarray(hs.labels) > 0
-
-    def cover(t, kf):
-        return paint_far_first([bundle_mesh(t.bundle([kf]), kf)], camera)[0] > 0
-
-    covers = [cover(t, kf) for t, kf in items]
-    last = replace(settings, stages=settings.stages[-1:])
-    for _ in range(sweeps):
-        for j in sorted(range(len(items)), key=lambda i: -order[i]):
-            t, kf = items[j]
-            region = region_of[t.name]
-            base = _region_target(region, _hidden_by_nearer(region, hs.regions))
-            target = _joint_target(j, covers, order, regions, hair, base)
-            start = _params_of_keyframe(kf, t.bundle([kf]))
-            result = fit_frame(target, camera, t.topology, start, last, shape_free=False,
-                               b_over_a=t.shape[1] / t.shape[0], multistart=False)  # fmt: skip
-            r = result.keyframe
-            kf = Keyframe(kf.frame, r.control_points, r.sub_axes, float(np.clip(r.u, 0.0, 1.0)),
-                          r.ratios / r.ratios.sum(), r.beta, r.child_offsets)  # fmt: skip
-            items[j] = (t, kf)
-            covers[j] = cover(t, kf)
-            fit_iou[t.name] = _iou(covers[j], regions[j])
-    return items
-
-
-def _joint_target(j, covers, order, regions, hair, base):
-    """Bundle `j`'s target with the others held (one Gauss-Seidel step on the joint loss).
-
-    The joint loss composites the bundles' hard silhouettes `covers` in the depth `order`
-    (larger nearer): each bundle's visible part against its region, and the whole against
-    the `hair` (weight `JOINT_HAIR`). With the others held it is, per pixel, `α (s − β/α)²`
-    in bundle `j`'s coverage `s`: its own term where nothing nearer covers the pixel
-    (target: its region), a farther bundle's term where that one shows there (target: not
-    to hide what is that one's region, to hide its overshoot), the hair term where no
-    other covers it. The pixel's target is `β/α > ½`, and it is free where `α = 0` or the
-    terms pull evenly. `base` is the target of the first sweep (its root and tips kept).
-    """
-    n = len(covers)
-    alpha = np.zeros(hair.shape, np.float32)
-    beta = np.zeros(hair.shape, np.float32)
-    nearer_j = np.zeros(hair.shape, bool)
-    others = np.zeros(hair.shape, bool)
-    for k in range(n):
-        if k != j:
-            others |= covers[k]
-            if order[k] > order[j]:
-                nearer_j |= covers[k]
-    own = ~nearer_j
-    alpha += own
-    beta += own & regions[j]
-    for f in range(n):
-        if f == j or order[f] >= order[j]:
-            continue
-        shown = covers[f].copy()
-        for k in range(n):
-            if k not in (j, f) and order[k] > order[f]:
-                shown &= ~covers[k]
-        alpha += shown
-        beta += shown & ~regions[f]
-    free_of_others = ~others
-    alpha += JOINT_HAIR * free_of_others
-    beta += JOINT_HAIR * (free_of_others & hair)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        m = np.where(alpha > 0, beta / np.maximum(alpha, 1e-9), 0.5)
-    mask = m > 0.5 + 1e-6
-    hidden = (alpha == 0) | (np.abs(m - 0.5) <= 1e-6)
-    if not mask.any():
-        return base
-    from fit.extraction.target import signed_distance
-
-    return replace(base, mask=mask, distance=signed_distance(mask), hidden=hidden & ~mask)
-
-
-def _root_on(region) -> tuple[float, float]:
-    """The region's root, moved onto its visible mask where it lies off it (a back lock's
-    root hidden behind the face): the nearest visible pixel."""
-    mask = np.asarray(region.mask, bool)
-    rows, cols = np.nonzero(mask)
-    x, y = region.root
-    ix, iy = int(np.clip(x, 0, mask.shape[1] - 1)), int(np.clip(y, 0, mask.shape[0] - 1))
-    if mask[iy, ix]:
-        return float(x), float(y)
-    k = int(np.argmin((cols + 0.5 - x) ** 2 + (rows + 0.5 - y) ** 2))
-    return float(cols[k]) + 0.5, float(rows[k]) + 0.5
 
 
 def _cap_halves(cap) -> list:
@@ -431,11 +300,6 @@ def _painted(tracks: list[_Track], keyframes: list[Keyframe], camera: Camera):
     meshes = [bundle_mesh(t.bundle(), kf) for t, kf in zip(tracks, keyframes, strict=True)]
     labels, _ = paint_far_first(meshes, camera)
     return labels
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
 def _default_segment(image, face=None):
@@ -549,7 +413,7 @@ def fit_hairstyle(
         for j, (region, track, kind) in enumerate(work):
             cap = kind != "lock"
             q = 1 if cap else int(np.clip(region.children, 1, MAX_CHILDREN))
-            hidden = _hidden_by_nearer(region, hs.regions)
+            hidden = hidden_by_nearer(region, hs.regions)
             topology, shape, keyframe, result = _fit_region(
                 region, camera, settings, track, q, hidden
             )
@@ -572,7 +436,7 @@ def fit_hairstyle(
             if on_lock is not None:
                 on_lock(k, j, len(work), 1.0 - float(result.iou))
         if sweeps > 0 and len(fitted) > 1:
-            fitted = _joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou)
+            fitted = joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou)
         if k == 0 and head is not None and not resume_head:
             # The file's head takes in the fitted roots too (its centre, and so the camera,
             # stay): every root of the first frame can then sit on its surface.

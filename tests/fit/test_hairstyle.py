@@ -163,8 +163,9 @@ def test_lock_colour_sheet(fitted):
 
 
 def test_a_far_lock_is_free_under_a_nearer_one_and_fitted_to_both_pieces():
-    from fit.solving.hairstyle import TruthRegion, _hidden_by_nearer, _region_target
+    from fit.solving.hairstyle import TruthRegion
     from fit.solving.init import first_guess, frame_camera
+    from fit.solving.joint import hidden_by_nearer, region_target
     from fit.solving.loss import LossWeights, encode
     from fit.solving.stage_data import make_data
 
@@ -176,11 +177,11 @@ def test_a_far_lock_is_free_under_a_nearer_one_and_fitted_to_both_pieces():
     far &= ~near  # two pieces, above and below the nearer band
     regions = [TruthRegion(1, "lock", far, 0, 1, (80.0, 20.5), [(80.0, 139.5)]),
                TruthRegion(2, "lock", near, 1, 1, (30.5, 80.0), [(129.5, 80.0)])]  # fmt: skip
-    hidden = _hidden_by_nearer(regions[0], regions)
+    hidden = hidden_by_nearer(regions[0], regions)
     assert hidden[70:90, 30:130].all() and not hidden[near.shape[0] - 1].any()
-    assert not _hidden_by_nearer(regions[1], regions).any()  # nothing is nearer than it
+    assert not hidden_by_nearer(regions[1], regions).any()  # nothing is nearer than it
 
-    target = _region_target(regions[0], hidden)
+    target = region_target(regions[0], hidden)
     assert np.array_equal(target.mask, far)  # both pieces, not the larger alone
     rows = np.nonzero(target.skeleton)[0]
     assert rows.min() < 40 and rows.max() > 120  # the guide runs on through the band
@@ -192,12 +193,13 @@ def test_a_far_lock_is_free_under_a_nearer_one_and_fitted_to_both_pieces():
     weight = np.asarray(data.weight)
     assert weight[80, 50] == 0.0 and weight[80, 80] == 0.0  # under the band: free
     assert weight[80, 10] > 0.0 and weight[30, 80] > 0.0  # paper and the lock: counted
-    plain = make_data(_region_target(regions[0]), camera, size, encode(guess), LossWeights())
+    plain = make_data(region_target(regions[0]), camera, size, encode(guess), LossWeights())
     assert np.asarray(plain.weight)[80, 50] > 0.0  # without the hidden mask it counts
 
 
 def test_the_joint_target_of_a_bundle_with_the_others_held():
-    from fit.solving.hairstyle import TruthRegion, _joint_target, _region_target
+    from fit.solving.hairstyle import TruthRegion
+    from fit.solving.joint import joint_target, region_target
 
     size = 40
     far, near = np.zeros((size, size), bool), np.zeros((size, size), bool)
@@ -210,14 +212,14 @@ def test_the_joint_target_of_a_bundle_with_the_others_held():
     s_near = near.copy()
     s_near[5:35, 17:20] = True  # overshoots onto the far region
     covers, order, regions = [s_far, s_near], [0, 1], [far, near]
-    base = [_region_target(TruthRegion(i + 1, "lock", r, order[i], 1, (12.0, 5.5), []))
+    base = [region_target(TruthRegion(i + 1, "lock", r, order[i], 1, (12.0, 5.5), []))
             for i, r in enumerate(regions)]  # fmt: skip
 
-    t_far = _joint_target(0, covers, order, regions, hair, base[0])
+    t_far = joint_target(0, covers, order, regions, hair, base[0])
     assert t_far.hidden[s_near].all()  # under the near bundle: free
     assert np.array_equal(t_far.mask & ~s_near, far & ~s_near)
 
-    t_near = _joint_target(1, covers, order, regions, hair, base[1])
+    t_near = joint_target(1, covers, order, regions, hair, base[1])
     assert t_near.mask[near].all()
     assert not t_near.mask[5:35, 17:20].any()  # hiding the far one's region: wrong
     assert not t_near.hidden[5:35, 17:20].any()

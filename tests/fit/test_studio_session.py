@@ -39,9 +39,10 @@ def fast_fit(monkeypatch):
     import fit.solving.hairstyle as hairstyle
     from fit.io.keyframes import Keyframe
     from fit.solving.init import first_guess
+    from fit.solving.joint import region_target
 
     def guess(region, camera, settings, track, q, hidden=None):
-        target = hairstyle._region_target(region, hidden)
+        target = region_target(region, hidden)
         g = first_guess(target, camera, children=track.topology.children if track else q)
         k = Keyframe(0.0, g.control_points, g.sub_axes, g.u, g.ratios, g.beta, g.child_offsets)
         topology = track.topology if track else g.topology
