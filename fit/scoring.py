@@ -89,7 +89,7 @@ def iou(pred: np.ndarray, ref: np.ndarray) -> float:
     union = np.count_nonzero(pred | ref)
     if union == 0:
         return 1.0
-    return np.count_nonzero(pred & ref) / union
+    return float(np.count_nonzero(pred & ref) / union)
 
 
 def boundary_map(mask: np.ndarray) -> np.ndarray:
