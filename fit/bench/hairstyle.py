@@ -17,8 +17,8 @@ the truth's locks (Hungarian on IoU; a truth lock left unmatched scores 0). Figu
 - `sequence_*`: a 6-frame "sequence" of one cel frame moved 2 px a frame (no drawn
   sequence with lock truth is shipped): seconds, lock IoU median, the share of
   (bundle, frame) pairs matched to the same truth lock as in frame 0;
-- `seconds_per_lock_{n}`: the solve alone for `n` = 1, 3, 6, 9 locks of one frame (as
-  many as it has), seconds per lock;
+- `seconds_per_lock_{n}`: the solve alone for `n` = 1, 3, 6, 9 locks of one generated
+  cel frame (its truth regions), seconds per lock;
 - `peak_rss_mib`: the process's peak resident memory.
 """
 
@@ -196,16 +196,30 @@ def _sequence(folder: Path, size: int, segment, name: str = "cel_000", n: int = 
     }
 
 
+SCALING_SEED = 99_000
+"""Where the search for a generated cel frame with 9 locks starts (`_scaling`)."""
+
+
 def _scaling(folder: Path, size: int) -> dict:
-    best = max(SINGLES, key=lambda n: sum(r["kind"] == "lock" for r in
-               json.loads((folder / f"{n}.json").read_text())["regions"]))  # fmt: skip
-    truth = hairstyle_from_truth(folder / f"{best}_labels.png", folder / f"{best}.json", size)
+    """Seconds per lock for 1, 3, 6, 9 locks of one generated cel frame (truth regions),
+    after one fit of all 9 has compiled their topologies: the first seed from
+    `SCALING_SEED` whose frame has 9 locks or more."""
+    from fit.bench.segment import _generator
+
+    gen, seed = _generator(), SCALING_SEED
+    while True:
+        _img, labels, truth_json = gen.make_frame(seed, "cel")
+        if sum(r["kind"] == "lock" for r in truth_json["regions"]) >= 9:
+            break
+        seed += 1
+    truth = hairstyle_from_truth(labels, truth_json, size)
     locks = [r for r in truth.regions if r.kind == "lock"]
     rgb = np.zeros((size, size, 3), np.uint8)
-    out = {"scaling_frame": best}
-    for n in (1, 3, 6, 9):
-        if n > len(locks):
-            break
+    out: dict = {"scaling_frame": f"cel seed {seed}"}
+    fit_hairstyle(
+        [rgb], segment=[TruthHairstyle(truth.labels, locks[:9], truth.size, [], truth.face)]
+    )
+    for n in (1, 3, 6, 9):  # compiled above: the solve alone
         sub = TruthHairstyle(truth.labels, locks[:n], truth.size, [], truth.face)
         t0 = time.perf_counter()
         fit_hairstyle([rgb], segment=[sub])
