@@ -156,7 +156,7 @@ def bench_hairstyle(
     if sequence:
         out.update(_sequence(folder, size, segment))
     if scaling:
-        out.update(_scaling(folder, size))
+        out.update(_scaling(size))
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -200,7 +200,7 @@ SCALING_SEED = 99_000
 """Where the search for a generated cel frame with 9 locks starts (`_scaling`)."""
 
 
-def _scaling(folder: Path, size: int) -> dict:
+def _scaling(size: int) -> dict:
     """Seconds per lock for 1, 3, 6, 9 locks of one generated cel frame (truth regions),
     after one fit of all 9 has compiled their topologies: the first seed from
     `SCALING_SEED` whose frame has 9 locks or more."""

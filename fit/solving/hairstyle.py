@@ -220,9 +220,9 @@ class _Track:
         return Bundle(self.name, self.topology, a, b, peak, exponent, list(kfs), self.kind)  # type: ignore[arg-type]
 
 
-def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=None):
-    """Fit one region alone (block-coordinate): a first guess, or warm from `track`.
-    `hidden`: where nearer hair hides it (`fit.solving.joint.region_target`)."""
+def _fit_region(target, camera, settings, track: _Track | None, q: int):
+    """Fit one region's `target` (`fit.solving.joint.region_target`) alone: a first guess,
+    or warm from `track`."""
     import equinox as eqx
 
     from fit.solving.init import first_guess
@@ -230,7 +230,6 @@ def _fit_region(region, camera, settings, track: _Track | None, q: int, hidden=N
     from fit.solving.sequence import _params_of_keyframe
     from fit.solving.solve import fit_frame
 
-    target = region_target(region, hidden)
     hidden = settings.line.hidden_gap
     if track is None:
         guess = first_guess(target, camera, children=q, hidden_gap=hidden)
@@ -410,13 +409,12 @@ def fit_hairstyle(
         new, seen = [], set()
         fit_iou: dict[str, float] = {}
         region_of: dict[str, object] = {}
+        target_of: dict[str, object] = {}
         for j, (region, track, kind) in enumerate(work):
             cap = kind != "lock"
             q = 1 if cap else int(np.clip(region.children, 1, MAX_CHILDREN))
-            hidden = hidden_by_nearer(region, hs.regions)
-            topology, shape, keyframe, result = _fit_region(
-                region, camera, settings, track, q, hidden
-            )
+            target = region_target(region, hidden_by_nearer(region, hs.regions))
+            topology, shape, keyframe, result = _fit_region(target, camera, settings, track, q)
             keyframe = Keyframe(float(k), *[getattr(keyframe, f) for f in
                                  ("control_points", "sub_axes", "u", "ratios", "beta", "child_offsets")])  # fmt: skip
             if track is None:
@@ -433,10 +431,12 @@ def fit_hairstyle(
             seen.add(track.name)
             fit_iou[track.name] = result.iou
             region_of[track.name] = region
+            target_of[track.name] = target
             if on_lock is not None:
                 on_lock(k, j, len(work), 1.0 - float(result.iou))
         if sweeps > 0 and len(fitted) > 1:
-            fitted = joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou)
+            fitted = joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps,
+                                  fit_iou)  # fmt: skip
         if k == 0 and head is not None and not resume_head:
             # The file's head takes in the fitted roots too (its centre, and so the camera,
             # stay): every root of the first frame can then sit on its surface.

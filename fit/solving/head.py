@@ -383,7 +383,8 @@ def plausibility(keyframe: Keyframe, head: Head) -> dict:
     guide = _basis(t, len(cp)) @ cp
     least = float(np.min(normalised_radius(head, guide)))
     ok = ROOT_RANGE[0] <= rho <= ROOT_RANGE[1] and ratio <= CRUMPLE
-    step = np.diff(cp[:, :2], axis=0)
-    reversals = int(np.sum(np.sum(step[:-1] * step[1:], axis=1) < 0))
+    from fit.solving.loss import guide_reversals
+
+    reversals = int(np.count_nonzero(np.asarray(guide_reversals(cp)) > 0))
     return {"root_radius": rho, "length_ratio": ratio, "least_radius": least, "ok": bool(ok),
             "inside": bool(least < 0.98), "reversals": reversals}  # fmt: skip

@@ -71,9 +71,10 @@ def root_on(region) -> tuple[float, float]:
     return float(cols[k]) + 0.5, float(rows[k]) + 0.5
 
 
-def joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou):
+def joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps, fit_iou):
     """Gauss-Seidel sweeps on the joint loss (`joint_target`), nearest bundle first, each
-    refitted from its keyframe through the last stage with the others held."""
+    refitted from its keyframe through the last stage with the others held. `region_of`,
+    `target_of`: each bundle's region and its first-pass target, by name."""
     from fit.solving.sequence import _params_of_keyframe
     from fit.solving.solve import fit_frame
 
@@ -90,9 +91,7 @@ def joint_sweeps(fitted, region_of, hs, camera, settings, sweeps, fit_iou):
     for _ in range(sweeps):
         for j in sorted(range(len(items)), key=lambda i: -order[i]):
             t, kf = items[j]
-            region = region_of[t.name]
-            base = region_target(region, hidden_by_nearer(region, hs.regions))
-            target = joint_target(j, covers, order, regions, hair, base)
+            target = joint_target(j, covers, order, regions, hair, target_of[t.name])
             start = _params_of_keyframe(kf, t.bundle([kf]))
             result = fit_frame(target, camera, t.topology, start, last, shape_free=False,
                                b_over_a=t.shape[1] / t.shape[0], multistart=False)  # fmt: skip
@@ -142,8 +141,7 @@ def joint_target(j, covers, order, regions, hair, base):
     free_of_others = ~others
     alpha += JOINT_HAIR * free_of_others
     beta += JOINT_HAIR * (free_of_others & hair)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        m = np.where(alpha > 0, beta / np.maximum(alpha, 1e-9), 0.5)
+    m = np.where(alpha > 0, beta / np.maximum(alpha, 1e-9), 0.5)
     mask = m > 0.5 + 1e-6
     hidden = (alpha == 0) | (np.abs(m - 0.5) <= 1e-6)
     if not mask.any():

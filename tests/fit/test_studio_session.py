@@ -39,10 +39,8 @@ def fast_fit(monkeypatch):
     import fit.solving.hairstyle as hairstyle
     from fit.io.keyframes import Keyframe
     from fit.solving.init import first_guess
-    from fit.solving.joint import region_target
 
-    def guess(region, camera, settings, track, q, hidden=None):
-        target = region_target(region, hidden)
+    def guess(target, camera, settings, track, q):
         g = first_guess(target, camera, children=track.topology.children if track else q)
         k = Keyframe(0.0, g.control_points, g.sub_axes, g.u, g.ratios, g.beta, g.child_offsets)
         topology = track.topology if track else g.topology
