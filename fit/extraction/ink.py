@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy import ndimage as ndi
 from skimage.segmentation import watershed
 
 from fit.extraction.regions import MAX_GAP_PX, MAX_LINE_PX, _gap_links, _pocket_markers
@@ -32,7 +33,7 @@ def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
     and its dark-grey outline have about the same lightness). The floor is low in dark
     fills, so the line between near-black hair and its neighbour still counts.
     """
-    strength = None
+    strength = paper = light = None
     for channel in (_lab(rgb)[..., 0], rgb.max(axis=2).astype(np.float32) * (100.0 / 255.0)):
         if scale > 1:
             channel = cv2.resize(channel, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
@@ -42,13 +43,32 @@ def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
         closed = cv2.morphologyEx(channel, cv2.MORPH_CLOSE, disc)
         one = (closed - channel) / np.maximum(_INK_FLOOR, _INK_SHARE * closed)
         strength = one if strength is None else np.maximum(strength, one)
+        if paper is None:
+            paper, light = closed > _PAPER_L, channel
     ink = strength > 1.0
+    pencil = ink.any() and np.median(light[ink]) > _PENCIL_L
+    if pencil and paper.mean() > 1.0 - _FILLED_SHARE:
+        # Pencil (line art, hardly a fill darker than the paper, its strokes light): a
+        # faint stretch of a stroke is ink where it runs on from a stretch dark enough on
+        # its own (hysteresis). Not in colour, where a shadow band's edge beside an outline
+        # would join it, nor on inked line art, where it joins children's tips.
+        comp, _n = ndi.label(strength > _INK_LOW)
+        ink = np.isin(comp, np.unique(comp[ink]))
     k = 2 * scale + 1
     ink = cv2.morphologyEx(
         ink.astype(np.uint8), cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     ).astype(bool)
     return ink, strength
 
+
+# Ink strength (1: ink on its own) down to which a stroke running on from ink is ink.
+_INK_LOW = 0.65
+# Lab lightness of the local fill above which it is paper-white, and the share of the
+# frame filled darker than that below which the frame is line art (pencil hysteresis).
+_PAPER_L = 90
+_FILLED_SHARE = 0.05
+# Median Lab lightness of the ink above which the strokes are pencil.
+_PENCIL_L = 55
 
 # The least black-hat (Lab L units) that is ink, in the darkest fills.
 _INK_FLOOR = 4.0

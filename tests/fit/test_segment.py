@@ -104,6 +104,14 @@ def test_a_lock_drawn_all_in_the_shadow_tone_is_hair():
     assert sc["hair_iou"] >= 0.94, sc
 
 
+def test_a_faint_stretch_of_a_pencil_stroke_still_parts_two_regions():
+    # Seed 72001 (sketch): light pencil whose outline of the left locks fades to under the
+    # ink threshold for stretches of a few pixels, so the paper flooded in: 0.642 before
+    # the pencil hysteresis in `_ink_strength`.
+    _, _, _, _, sc = _run(72001, "sketch")
+    assert sc["hair_iou"] >= 0.90, sc
+
+
 def test_shade_of_a_saturated_colour_keeps_its_hue():
     from fit.extraction.hair import _shade_of
     from fit.extraction.ink import _lab
