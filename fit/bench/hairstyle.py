@@ -19,6 +19,10 @@ the truth's locks (Hungarian on IoU; a truth lock left unmatched scores 0). Figu
   (bundle, frame) pairs matched to the same truth lock as in frame 0;
 - `seconds_per_lock_{n}`: the solve alone for `n` = 1, 3, 6, 9 locks of one generated
   cel frame (its truth regions), seconds per lock;
+- `joint`: on `JOINT_FRAMES`, the shipped block-by-block fit (one Gauss-Seidel sweep)
+  against one solve of all bundles at once (`fit.solving.joint_solve`, `JOINT_STEPS`
+  iterations, from the first pass) and against both: lock and hair IoU medians, seconds
+  per frame (each fit run twice, the second timed: compiles excluded);
 - `peak_rss_mib`: the process's peak resident memory.
 """
 
@@ -112,7 +116,7 @@ def score_against_truth(keyframes, truth: TruthHairstyle, frame: float) -> dict:
 
 def bench_hairstyle(
     folder: str | Path | None = None, size: int = 384, use_truth: bool = False,
-    sequence: bool = True, scaling: bool = True,
+    sequence: bool = True, scaling: bool = True, joint: bool = True,
 ) -> dict:  # fmt: skip
     """The figures of the module docstring."""
     folder = Path(folder) if folder else FOLDER
@@ -157,6 +161,8 @@ def bench_hairstyle(
         out.update(_sequence(folder, size, segment))
     if scaling:
         out.update(_scaling(size))
+    if joint:
+        out["joint"] = _joint(folder, size, segment)
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -225,3 +231,40 @@ def _scaling(size: int) -> dict:
         fit_hairstyle([rgb], segment=[sub])
         out[f"seconds_per_lock_{n}"] = (time.perf_counter() - t0) / n
     return out
+
+
+JOINT_FRAMES = ("cel_000", "lineart_000")
+JOINT_STEPS = 60
+
+
+def _joint(folder: Path, size: int, segment) -> dict:
+    """The block-by-block fit against the joint solve (`bench_hairstyle`'s `joint`)."""
+    configs = {"block": (1, 0), "joint": (0, JOINT_STEPS), "block_then_joint": (1, JOINT_STEPS)}
+    rows: dict = {c: {"lock_ious": [], "hair": [], "seconds": []} for c in configs}
+    for name in JOINT_FRAMES:
+        truth = hairstyle_from_truth(folder / f"{name}_labels.png", folder / f"{name}.json", size)
+        face = json.loads((folder / f"{name}.json").read_text()).get("face")
+        for config, (sweeps, steps) in configs.items():
+            for _ in range(2):  # the first compiles
+                t0 = time.perf_counter()
+                result = fit_hairstyle(
+                    [_image_path(folder, name)], face=tuple(face) if face else None,
+                    segment=segment or [truth], sweeps=sweeps, joint_steps=steps,
+                )  # fmt: skip
+                secs = time.perf_counter() - t0
+            s = score_against_truth(result.keyframes, truth, 0.0)
+            rows[config]["lock_ious"] += s["lock_ious"]
+            rows[config]["hair"].append(s["hair_iou"])
+            rows[config]["seconds"].append(secs)
+    return {
+        "frames": list(JOINT_FRAMES),
+        "steps": JOINT_STEPS,
+        **{
+            c: {
+                "lock_iou_median": round(float(np.median(r["lock_ious"])), 4),
+                "hair_iou_median": round(float(np.median(r["hair"])), 4),
+                "seconds_median": round(statistics.median(r["seconds"]), 2),
+            }
+            for c, r in rows.items()
+        },
+    }

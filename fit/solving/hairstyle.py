@@ -319,6 +319,7 @@ def fit_hairstyle(
     on_progress: Callable[[HairstyleFrameReport], None] | None = None,
     on_lock: Callable[[int, int, int, float], None] | None = None,
     sweeps: int = JOINT_SWEEPS,
+    joint_steps: int = 0,
 ) -> FitHairstyle:
     """Fit whole hairstyles through `frames` (paths or arrays), one keyframe per frame.
 
@@ -334,6 +335,8 @@ def fit_hairstyle(
             frame, bundle count, 1 − fit IoU)`; it may raise to stop between two bundles (the
             frames finished before stay written).
         sweeps: Gauss-Seidel sweeps on the joint loss after the first fit (0: none).
+        joint_steps: BFGS steps of one solve of all the frame's bundles at once on the joint
+            loss after the sweeps (`fit.solving.joint_solve`; 0, the default: none).
     """
     frames = list(frames)
     if not frames:
@@ -437,6 +440,12 @@ def fit_hairstyle(
         if sweeps > 0 and len(fitted) > 1:
             fitted = joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps,
                                   fit_iou)  # fmt: skip
+        if joint_steps > 0 and len(fitted) > 1:
+            from fit.solving.joint_solve import joint_solve
+
+            fitted, ious, _ = joint_solve(fitted, region_of, target_of, np.asarray(hs.labels) > 0,
+                                          camera, settings, joint_steps)  # fmt: skip
+            fit_iou.update(ious)
         if k == 0 and head is not None and not resume_head:
             # The file's head takes in the fitted roots too (its centre, and so the camera,
             # stay): every root of the first frame can then sit on its surface.

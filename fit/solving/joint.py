@@ -71,6 +71,11 @@ def root_on(region) -> tuple[float, float]:
     return float(cols[k]) + 0.5, float(rows[k]) + 0.5
 
 
+def cover(track, keyframe, camera) -> np.ndarray:
+    """The pixels one bundle's keyframe covers (OpenGL's silhouette, the frame's size)."""
+    return paint_far_first([bundle_mesh(track.bundle([keyframe]), keyframe)], camera)[0] > 0
+
+
 def joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps, fit_iou):
     """Gauss-Seidel sweeps on the joint loss (`joint_target`), nearest bundle first, each
     refitted from its keyframe through the last stage with the others held. `region_of`,
@@ -83,10 +88,7 @@ def joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps, fit
     regions = [np.asarray(region_of[t.name].mask, bool) for t, _ in items]
     hair = np.asarray(hs.labels) > 0
 
-    def cover(t, kf):
-        return paint_far_first([bundle_mesh(t.bundle([kf]), kf)], camera)[0] > 0
-
-    covers = [cover(t, kf) for t, kf in items]
+    covers = [cover(t, kf, camera) for t, kf in items]
     last = replace(settings, stages=settings.stages[-1:])
     for _ in range(sweeps):
         for j in sorted(range(len(items)), key=lambda i: -order[i]):
@@ -99,7 +101,7 @@ def joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps, fit
             kf = Keyframe(kf.frame, r.control_points, r.sub_axes, float(np.clip(r.u, 0.0, 1.0)),
                           r.ratios / r.ratios.sum(), r.beta, r.child_offsets)  # fmt: skip
             items[j] = (t, kf)
-            covers[j] = cover(t, kf)
+            covers[j] = cover(t, kf, camera)
             fit_iou[t.name] = iou(covers[j], regions[j])
     return items
 

@@ -339,6 +339,15 @@ def residuals(
     """The residual vector of `params` against `data` at blur `sigma`, and the pairs needed."""
     image, needed, vertices = render(topology, params, data, sigma, capacity)
     silhouette = ((image - data.mask) * data.weight).ravel()
+    priors = prior_residuals(topology, weights, params, data, vertices)
+    return jnp.concatenate([silhouette, priors]), needed
+
+
+def prior_residuals(
+    topology: Topology, weights: LossWeights, params: FitParams, data: FitData, vertices
+) -> Float[Array, " n"]:
+    """Every residual but the silhouette's: root, tips, smoothness, depth, ratios, the
+    temporal pull, and (where weighted) reversals and inner lines; `vertices` the mesh's."""
     root = weights.root * (params.control_points[0, :2] - data.root)
     tip_xy = vertices[child_tip_indices(topology), :2]
     tips = (weights.tips * data.tip_weight) * (tip_xy - data.tips).ravel()
@@ -353,14 +362,13 @@ def residuals(
     temporal = (weights.temporal * data.temporal_weight) * (
         _pose_vector(params) - _pose_vector(data.previous)
     )
-    parts = [silhouette, root, tips, smooth, depth, ratio, temporal]
+    parts = [root, tips, smooth, depth, ratio, temporal]
     if weights.reversal > 0:
         parts.append(weights.reversal * guide_reversals(params.control_points))
     if weights.inner > 0 and data.inner_weight.size:
         xy = project_xy(data.matrix, vertices)
         parts.append(weights.inner * inner_line_residuals(topology, xy, data))
-    r = jnp.concatenate(parts)
-    return r, needed
+    return jnp.concatenate(parts)
 
 
 def loss(topology, weights, capacity, params, data, sigma) -> Float[Array, ""]:

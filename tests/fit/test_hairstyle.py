@@ -224,3 +224,41 @@ def test_the_joint_target_of_a_bundle_with_the_others_held():
     assert not t_near.mask[5:35, 17:20].any()  # hiding the far one's region: wrong
     assert not t_near.hidden[5:35, 17:20].any()
     assert t_near.hidden[36:39, 5:20].all()  # hiding its overshoot is as good as not
+
+
+def test_one_joint_solve_lowers_the_joint_loss_of_the_first_fit(monkeypatch):
+    # `fit_hairstyle(joint_steps=N)`: every bundle solved at once on the joint loss. It
+    # lowers the loss it starts from, its gradient is the loss's (a central difference
+    # along a random direction), and every bundle comes back scored against its region.
+    import fit.solving.joint_solve as js
+
+    seen = {}
+    objective, solve = js.joint_objective, js.joint_solve
+
+    def objective_spy(*args):
+        seen["objective"] = objective(*args)
+        return seen["objective"]
+
+    def solve_spy(*args):
+        out = solve(*args)
+        seen["ious"], seen["losses"] = out[1], out[2]
+        return out
+
+    monkeypatch.setattr(js, "joint_objective", objective_spy)
+    monkeypatch.setattr(js, "joint_solve", solve_spy)
+    rgb, hs = sample("cel_001")
+    fit_hairstyle([rgb], segment=[hs], settings=TINY, sweeps=0, joint_steps=10)
+    before, after = seen["losses"]
+    assert after < before, seen["losses"]
+    assert len(seen["ious"]) == len(hs.regions) + 1  # the cap is two halves
+    assert all(0.0 <= v <= 1.0 for v in seen["ious"].values())
+    value_and_grad, x0, _, _ = seen["objective"]
+    x = np.asarray(x0, np.float64)
+    direction = np.random.default_rng(0).normal(size=x.shape)
+    direction /= np.linalg.norm(direction)
+    slope = float(value_and_grad(x)[1] @ direction)
+    eps = 1e-3
+    central = (value_and_grad(x + eps * direction)[0] - value_and_grad(x - eps * direction)[0]) / (
+        2 * eps
+    )
+    assert abs(central - slope) <= 0.05 * abs(slope) + 1e-6, (central, slope)
