@@ -1,49 +1,41 @@
 """`hairfit batch`: a folder of cuts fitted in worker processes or on Ray, resumably, into one report.
 
 Every sub-folder of the cuts folder is a cut: its frames (PNG, JPEG, WebP) in name order,
-fitted as one sequence by `fit_cut`, the one per-cut job (a later whole-hairstyle fit
-replaces it: `run_batch(job=...)`). Until then a cut names the lock to fit in `cut.json`
-(`CUT_SPEC`). Each cut writes into `OUT/<cut>/`: `keyframes.json` after every frame,
-`frames.json` (the frames' reports), `sheet.png` (each drawn frame beside its fit) and
-`status.json` (running, ok or failed, with the row), all atomically; a finished cut is
-skipped by the next run, a cut cut short resumes at its last finished frame. The parent
-process holds only the rows; `OUT/report.json` and `OUT/index.html` are rewritten as cuts
-finish.
+fitted as one sequence by `fit_cut`, the one per-cut job (`run_batch(job=...)` takes
+another). A cut is a whole hairstyle (`fit.solving.hairstyle.fit_hairstyle`: every lock a
+bundle, on a head) unless its `cut.json` names one lock (`CUT_SPEC`). Each cut writes into
+`OUT/<cut>/`: `keyframes.json` after every frame, `frames.json` (the frames' reports),
+`sheet.png` (each drawn frame beside its fit) and `status.json` (running, ok or failed,
+with the row), all atomically; a finished cut is skipped by the next run, a cut cut short
+resumes at its last finished frame. The parent process holds only the rows;
+`OUT/report.json` and `OUT/index.html` are rewritten as cuts finish.
 """
 
 from __future__ import annotations
 
 import hashlib
-import html
 import json
 import os
 import resource
 import time
-import urllib.parse
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from fit.batch_report import SHEET, hairstyle_sheet, lock_sheet, write_report
 from fit.errors import HairfitError
-from fit.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from fit.io.atomic import atomic_write_json
 
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp")
-CUT_FILE, STATUS, KEYFRAMES, FRAMES, SHEET = (
-    "cut.json",
-    "status.json",
-    "keyframes.json",
-    "frames.json",
-    "sheet.png",
-)
+CUT_FILE, STATUS, KEYFRAMES, FRAMES = "cut.json", "status.json", "keyframes.json", "frames.json"
 CUT_SPEC = (
-    '{"seed": [x, y]} or {"seeds": [[x, y], ...]} (one per frame), optionally '
+    'none (the whole hairstyle), {"face": [x, y]} (the whole hairstyle, a click on the face), '
+    'or one lock: {"seed": [x, y]} or {"seeds": [[x, y], ...]} (one per frame), optionally '
     '"children": N or "auto"'
 )
-"""What `cut.json` holds until the whole-hairstyle fit lands: which lock to fit."""
-SHEET_ROW_PX = 256
-"""Rows of a cut's sheet taller than this are scaled down to it (the page stays small)."""
+"""What a cut's optional `cut.json` holds."""
 JAX_SETTINGS = (
     "jax_compilation_cache_dir",
     "jax_compilation_cache_max_size",
@@ -110,35 +102,49 @@ def cut_fingerprint(cut_dir: str | os.PathLike) -> str:
     return digest.hexdigest()[:16]
 
 
-def read_cut_spec(cut_dir: str | os.PathLike, frames: int) -> tuple[list, int | str | None]:
-    """`cut.json` → (one seed per frame, children); a `HairfitError` saying what is wrong."""
+@dataclass(frozen=True)
+class CutSpec:
+    """What `cut.json` says of a cut: one lock (`seeds`, one per frame, and `children`), or
+    the whole hairstyle (`seeds` None) with an optional click on the face."""
+
+    seeds: list[tuple[float, float]] | None = None
+    children: int | str | None = None
+    face: tuple[float, float] | None = None
+
+
+def _is_xy(v) -> bool:
+    return (
+        isinstance(v, list)
+        and len(v) == 2
+        and all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)
+    )
+
+
+def read_cut_spec(cut_dir: str | os.PathLike, frames: int) -> CutSpec:
+    """`cut.json` (optional: none is the whole hairstyle) → `CutSpec`; a `HairfitError`
+    saying what is wrong."""
     path = Path(cut_dir) / CUT_FILE
     if not path.is_file():
-        raise HairfitError(
-            f"{path}: missing; until the whole-hairstyle fit lands a cut names the lock to "
-            f"fit there: {CUT_SPEC}"
-        )
+        return CutSpec()
     try:
         spec = json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError) as error:
         raise HairfitError(f"{path}: not JSON ({error})") from None
     if not isinstance(spec, dict):
         raise HairfitError(f"{path}: must be an object: {CUT_SPEC}")
-    unknown = sorted(set(spec) - {"seed", "seeds", "children"})
+    unknown = sorted(set(spec) - {"seed", "seeds", "children", "face"})
     if unknown:
         raise HairfitError(f"{path}: unknown key(s) {', '.join(unknown)}; it holds {CUT_SPEC}")
+    if "face" in spec:
+        if set(spec) != {"face"}:
+            raise HairfitError(f"{path}: face is for the whole hairstyle, seed(s) for one lock")
+        if not _is_xy(spec["face"]):
+            raise HairfitError(f"{path}: face is [x, y] in pixels: {CUT_SPEC}")
+        return CutSpec(face=(float(spec["face"][0]), float(spec["face"][1])))
     if ("seed" in spec) == ("seeds" in spec):
         raise HairfitError(f"{path}: give one of seed or seeds: {CUT_SPEC}")
     seeds = [spec["seed"]] * frames if "seed" in spec else spec["seeds"]
-
-    def is_xy(v) -> bool:
-        return (
-            isinstance(v, list)
-            and len(v) == 2
-            and all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)
-        )
-
-    if not isinstance(seeds, list) or not all(is_xy(s) for s in seeds):
+    if not isinstance(seeds, list) or not all(_is_xy(s) for s in seeds):
         raise HairfitError(f"{path}: a seed is [x, y] in pixels: {CUT_SPEC}")
     if len(seeds) != frames:
         raise HairfitError(f"{path}: {len(seeds)} seed(s) for {frames} frame(s)")
@@ -146,7 +152,7 @@ def read_cut_spec(cut_dir: str | os.PathLike, frames: int) -> tuple[list, int | 
     if children is not None and children != "auto":
         if not isinstance(children, int) or isinstance(children, bool) or children < 1:
             raise HairfitError(f'{path}: children is a number ≥ 1 or "auto", got {children!r}')
-    return [(float(x), float(y)) for x, y in seeds], children
+    return CutSpec([(float(x), float(y)) for x, y in seeds], children)
 
 
 def _peak_rss_mb() -> float:
@@ -180,7 +186,7 @@ def fit_cut(
         on_frame: called after each frame is fitted (progress).
     """
     from fit.api import fit_frames
-    from fit.io.keyframes import load_keyframes
+    from fit.io.keyframes import load_keyframes, save_keyframes
 
     cut_dir, out_dir = Path(cut_dir), Path(out_dir)
     start = time.perf_counter()
@@ -211,33 +217,43 @@ def fit_cut(
     try:
         if not frames:
             raise HairfitError(f"{cut_dir}: no frames ({', '.join(FRAME_SUFFIXES)})")
-        seeds, children = read_cut_spec(cut_dir, len(frames))
+        spec = read_cut_spec(cut_dir, len(frames))
+        hairstyle = spec.seeds is None
         if resume:
-            done = load_keyframes(out_dir / KEYFRAMES).bundles
-            kept = len(done[0].keyframes) if done else 0
-            rows = list(_read_json(out_dir / FRAMES) or [])[:kept]
+            done = load_keyframes(out_dir / KEYFRAMES)
+            rows = list(_read_json(out_dir / FRAMES) or [])[: len(done.frames)]
+            if hairstyle and len(rows) < len(done.frames):
+                # Stopped between a frame's keyframes and its report: that frame again.
+                save_keyframes(out_dir / KEYFRAMES, _first_frames(done, len(rows)))
         else:
             (out_dir / KEYFRAMES).unlink(missing_ok=True)
 
         def frame_done(report) -> None:
             nonlocal fitted
             fitted += 1
-            rows.append(report.as_dict())
+            row = report.as_dict()
+            if hairstyle:  # the frame's figure: its locks' median visible IoU
+                ious = [r["iou"] for r in row["locks"] if r.get("kind") == "lock"]
+                row["iou"] = float(np.median(ious)) if ious else row["hair_iou"]
+            rows.append(row)
             atomic_write_json(out_dir / FRAMES, rows)
             if on_frame is not None:
                 on_frame()
 
-        result = fit_frames(
-            [str(f) for f in frames],
-            seed=seeds,
-            children=children,
-            settings=settings,
-            out=out_dir / KEYFRAMES,
-            resume=resume,
-            on_frame=frame_done,
-        )
+        common = dict(settings=settings, out=out_dir / KEYFRAMES, resume=resume)
+        if hairstyle:
+            from fit.solving.hairstyle import fit_hairstyle
+
+            result = fit_hairstyle([str(f) for f in frames], face=spec.face,
+                                   on_progress=frame_done, **common)  # fmt: skip
+        else:
+            result = fit_frames([str(f) for f in frames], seed=spec.seeds,
+                                children=spec.children, on_frame=frame_done, **common)  # fmt: skip
         try:
-            rows[:] = _sheet(result.keyframes, frames, seeds, rows, out_dir / SHEET)
+            if hairstyle:
+                hairstyle_sheet(result.keyframes, frames, out_dir / SHEET)
+            else:
+                rows[:] = lock_sheet(result.keyframes, frames, spec.seeds, rows, out_dir / SHEET)
         except HairfitError as error:  # no GL here: the fit stands without its picture
             return finish("ok", f"no sheet: {error}")
         atomic_write_json(out_dir / FRAMES, rows)
@@ -248,40 +264,13 @@ def fit_cut(
     return finish("ok")
 
 
-def _sheet(keyframes, frames: Sequence[Path], seeds, rows: list[dict], out: Path) -> list[dict]:
-    """Write `out`: one row per frame, the drawing | the fit | its contour over the drawing
-    (`fit.rendering.preview.overlay_sheet`). Returns the frames' report rows, each frame
-    that lacks one (stopped between its keyframe and its report) scored here: the fit's
-    silhouette against the frame's extracted lock."""
-    import cv2
-
-    from fit.extraction.lock import extract_lock
-    from fit.io.keyframes import Camera
-    from fit.rendering.preview import keyframe_meshes, load_drawn, overlay_sheet, png_bytes
-    from fit.rendering.toon import ToonRenderer
-    from fit.scoring import iou
-
-    camera = Camera.from_any(keyframes.camera)
-    renderer = ToonRenderer()
-    sheets, rows = [], list(rows)
-    try:
-        for k, (time_k, path) in enumerate(zip(keyframes.frames, frames, strict=True)):
-            meshes = keyframe_meshes(keyframes, time_k)
-            mask = renderer.silhouette(meshes, camera)
-            drawn = load_drawn(path, camera.image_size)
-            sheet = overlay_sheet(drawn, renderer.render(meshes, camera), mask)
-            if k >= len(rows):
-                lock = extract_lock(str(path), seed=seeds[k]).mask
-                rows.append({"frame": str(path), "keyframe": float(k), "iou": iou(mask, lock)})
-            if sheet.shape[0] > SHEET_ROW_PX:
-                scale = SHEET_ROW_PX / sheet.shape[0]
-                size = (round(sheet.shape[1] * scale), SHEET_ROW_PX)
-                sheet = cv2.resize(sheet, size, interpolation=cv2.INTER_AREA)
-            sheets.append(np.pad(sheet, ((0, 4), (0, 0), (0, 0)), constant_values=255))
-    finally:
-        renderer.release()
-    atomic_write_bytes(out, png_bytes(np.concatenate(sheets, axis=0)))
-    return rows
+def _first_frames(kf, n: int):
+    """`kf` with only the keyframes of its first `n` frames (bundles left without any go)."""
+    keep = set(kf.frames[:n])
+    bundles = [
+        replace(b, keyframes=[k for k in b.keyframes if k.frame in keep]) for b in kf.bundles
+    ]
+    return replace(kf, bundles=[b for b in bundles if b.keyframes])
 
 
 def finished_row(cut_dir: Path, out_dir: Path) -> CutResult | None:
@@ -522,51 +511,3 @@ def run_batch(
     finally:
         bar.close()
     return write_report(out_dir, cuts, rows, time.perf_counter() - begin)
-
-
-def write_report(out_dir: Path, cuts: Sequence[Path], rows: dict, seconds: float) -> dict:
-    """Write `report.json` and `index.html` (atomically) of the rows so far; the report."""
-    ordered = [rows[c.name].as_dict() for c in cuts if c.name in rows]
-    report = {
-        "out": str(out_dir),
-        "cuts": ordered,
-        **{s: sum(r["status"] == s for r in ordered) for s in ("ok", "failed", "skipped")},
-        "pending": len(cuts) - len(ordered),
-        "seconds": round(seconds, 2),
-    }
-    atomic_write_json(out_dir / "report.json", report)
-    atomic_write_text(out_dir / "index.html", _index_html(out_dir, report))
-    return report
-
-
-def _index_html(out_dir: Path, report: dict) -> str:
-    def num(v) -> str:
-        return "–" if v is None else f"{v:.3f}"
-
-    body = []
-    for r in report["cuts"]:
-        name = html.escape(r["name"])
-        sheet = out_dir / r["name"] / SHEET
-        img = (
-            f"<img src='{html.escape(urllib.parse.quote(r['name']))}/{SHEET}' alt='{name}'>"
-            if sheet.is_file()
-            else ""
-        )
-        body.append(
-            f"<tr class='{r['status']}'><td>{name}</td><td>{r['status']}</td><td>{r['frames']}</td>"
-            f"<td>{num(r['iou_worst'])}</td><td>{num(r['iou_median'])}</td>"
-            f"<td>{r['seconds']:.1f}</td><td>{html.escape(r['reason'])}</td><td>{img}</td></tr>"
-        )
-    summary = ", ".join(f"{report[s]} {s}" for s in ("ok", "failed", "skipped", "pending"))
-    return (
-        "<!doctype html><html><head><meta charset='utf-8'><title>hairfit batch</title><style>"
-        "body{font-family:system-ui,sans-serif;margin:2em;color:#222}"
-        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:.25em .6em;"
-        "text-align:left;vertical-align:top}th{background:#f3f3f3}tr.failed td{background:#fee}"
-        "img{max-width:900px}</style></head><body><h1>hairfit batch</h1>"
-        f"<p>{len(report['cuts'])} cut(s): {summary}; {report['seconds']:.0f} s. Each sheet: "
-        "the drawn frame | the fit | the fit's contour over the drawing.</p><table><tr>"
-        "<th>cut</th><th>status</th><th>frames</th><th>IoU worst</th><th>IoU median</th>"
-        "<th>seconds</th><th>reason</th><th>sheet</th></tr>" + "".join(body) + "</table>"
-        "</body></html>\n"
-    )

@@ -506,9 +506,9 @@ def batch(
 ) -> None:
     """Fit every cut (sub-folder) of CUTS as one sequence, resumably; a report with sheets.
 
-    Until the whole-hairstyle fit lands, CUTS/<cut>/cut.json names the lock to fit:
-    {"seed": \\[x, y]} or {"seeds": \\[\\[x, y], ...]} (one per frame), optionally
-    "children": N or "auto".
+    A cut is a whole hairstyle (every lock a bundle, on a head) unless its optional
+    CUTS/<cut>/cut.json names one lock: {"seed": \\[x, y]} or {"seeds": \\[\\[x, y], ...]}
+    (one per frame), optionally "children": N or "auto"; {"face": \\[x, y]} clicks the face.
     A rerun skips finished cuts and resumes a stopped one at its last finished frame.
     When a cut failed, says so on stderr and exits 2 (each is reported with its reason).
     """

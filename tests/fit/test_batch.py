@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from fit.batch import cut_fingerprint, read_cut_spec, run_batch
+from fit.batch import CutSpec, cut_fingerprint, read_cut_spec, run_batch
 from fit.cli import main
 from fit.errors import HairfitError
 from fit.io.keyframes import load_keyframes, save_keyframes
@@ -20,12 +20,15 @@ TINY = SolveSettings(stages=(Stage(64, 0.5, 8),), starts=())
 
 def make_cut(folder, sequence, frames, spec=True):
     """A cut of the first `frames` frames of a shipped sequence (as drawn, 256²), with its
-    seeds in `cut.json` (one child: one compile for every cut) unless `spec` is False."""
+    seeds in `cut.json` (one child: one compile for every cut); `spec`, if a string, is
+    written there instead."""
     folder.mkdir(parents=True)
     entries = manifest(SEQUENCES / sequence)[:frames]
     for e in entries:
         shutil.copyfile(SEQUENCES / sequence / e["file"], folder / e["file"])
-    if spec:
+    if isinstance(spec, str):
+        (folder / "cut.json").write_text(spec)
+    elif spec:
         seeds = [e["seed_xy"] for e in entries]
         (folder / "cut.json").write_text(json.dumps({"seeds": seeds, "children": 1}))
 
@@ -39,18 +42,19 @@ def _rows(report):
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
-    """Two cuts and one without `cut.json`, fitted by two local workers."""
+    """Two cuts and one whose `cut.json` is wrong, fitted by two local workers (a cut without
+    one is a whole hairstyle: `tests/fit/test_hairstyle.py`)."""
     root = tmp_path_factory.mktemp("batch")
     make_cut(root / "cuts" / "a", "swing_a", 2)
     make_cut(root / "cuts" / "b", "swing_b", 2)
-    make_cut(root / "cuts" / "c_no_spec", "swing_a", 1, spec=False)
+    make_cut(root / "cuts" / "c_bad_spec", "swing_a", 1, spec='{"seed": [1]}')
     report = run_batch(root / "cuts", root / "out", workers=2, settings=TINY)
     return root / "cuts", root / "out", report
 
 
 def test_two_workers_fit_every_cut_and_write_the_report(batch):
     cuts, out, report = batch
-    assert [r["name"] for r in report["cuts"]] == ["a", "b", "c_no_spec"]
+    assert [r["name"] for r in report["cuts"]] == ["a", "b", "c_bad_spec"]
     assert (report["ok"], report["failed"], report["skipped"], report["pending"]) == (2, 1, 0, 0)
     assert json.loads((out / "report.json").read_text()) == report
     page = (out / "index.html").read_text()
@@ -64,15 +68,15 @@ def test_two_workers_fit_every_cut_and_write_the_report(batch):
         status = json.loads((out / r["name"] / "status.json").read_text())
         assert status["status"] == "ok"
         assert status["fingerprint"] == cut_fingerprint(cuts / r["name"])
-    assert "c_no_spec" in page
+    assert "c_bad_spec" in page
 
 
 def test_a_failing_cut_is_reported_and_the_others_go_on(batch):
     _, out, report = batch
     row = report["cuts"][2]
     assert row["status"] == "failed" and row["iou_worst"] is None and row["fitted"] == 0
-    assert "cut.json: missing" in row["reason"] and '"seed"' in row["reason"]
-    assert json.loads((out / "c_no_spec" / "status.json").read_text())["status"] == "failed"
+    assert "cut.json: a seed is [x, y]" in row["reason"] and '"seeds"' in row["reason"]
+    assert json.loads((out / "c_bad_spec" / "status.json").read_text())["status"] == "failed"
 
 
 def test_a_rerun_fits_no_finished_frame_again(batch, tmp_path):
@@ -133,7 +137,8 @@ def test_the_ray_path_gives_the_local_report(batch, tmp_path):
 @pytest.mark.parametrize(
     "spec, message",
     [
-        (None, "cut.json: missing"),
+        ('{"face": [1, 2], "seed": [1, 2]}', "face is for the whole hairstyle"),
+        ('{"face": [1, 2, 3]}', "face is [x, y]"),
         ("[1, 2]", "must be an object"),
         ('{"seed": [1, 2], "seeds": [[1, 2]]}', "one of seed or seeds"),
         ('{"seed": [1]}', "[x, y]"),
@@ -144,16 +149,18 @@ def test_the_ray_path_gives_the_local_report(batch, tmp_path):
     ],
 )
 def test_cut_json_is_refused_with_the_reason(tmp_path, spec, message):
-    if spec is not None:
-        (tmp_path / "cut.json").write_text(spec)
+    (tmp_path / "cut.json").write_text(spec)
     with pytest.raises(HairfitError) as error:
         read_cut_spec(tmp_path, 2)
     assert message in str(error.value)
 
 
-def test_cut_json_gives_a_seed_per_frame(tmp_path):
+def test_cut_json_gives_a_seed_per_frame_or_the_whole_hairstyle(tmp_path):
+    assert read_cut_spec(tmp_path, 2) == CutSpec()  # none: the whole hairstyle
+    (tmp_path / "cut.json").write_text('{"face": [3, 4.5]}')
+    assert read_cut_spec(tmp_path, 2) == CutSpec(face=(3.0, 4.5))
     (tmp_path / "cut.json").write_text('{"seed": [3, 4.5], "children": "auto"}')
-    assert read_cut_spec(tmp_path, 2) == ([(3.0, 4.5), (3.0, 4.5)], "auto")
+    assert read_cut_spec(tmp_path, 2) == CutSpec([(3.0, 4.5), (3.0, 4.5)], "auto")
 
 
 def test_without_ray_the_message_names_the_extra(tmp_path, monkeypatch):

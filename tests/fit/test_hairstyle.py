@@ -262,3 +262,41 @@ def test_one_joint_solve_lowers_the_joint_loss_of_the_first_fit(monkeypatch):
         2 * eps
     )
     assert abs(central - slope) <= 0.05 * abs(slope) + 1e-6, (central, slope)
+
+
+def test_a_batch_cut_is_a_whole_hairstyle_and_resumes_at_its_first_unreported_frame(
+    fitted, tmp_path
+):
+    """`hairfit batch` on a cut without a lock named: the hairstyle fit, its report and
+    sheet; stopped between frame 1's keyframes and its report, the rerun fits frame 1 only."""
+    from fit.batch import cut_fingerprint, run_batch
+
+    _, frames, _ = fitted
+    cut = tmp_path / "cuts" / "hair"
+    cut.mkdir(parents=True)
+    for k, (rgb, _) in enumerate(frames):
+        cv2.imwrite(str(cut / f"f{k}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    face = json.loads((DATA / "cel_001.json").read_text())["face"]
+    (cut / "cut.json").write_text(json.dumps({"face": [v * SIZE / 384 for v in face]}))
+    out = tmp_path / "out"
+    (row,) = run_batch(tmp_path / "cuts", out, workers=0, settings=TINY)["cuts"]
+    assert (row["status"], row["reason"], row["fitted"]) == ("ok", "", 2)
+    assert 0.3 < row["iou_worst"] <= row["iou_median"] <= 1.0
+    kf = load_keyframes(out / "hair" / "keyframes.json")
+    assert kf.frames == [0.0, 1.0] and kf.head is not None
+    assert {b.kind for b in kf.bundles} == {"lock", "cap"}  # at 160 px it finds fewer locks
+    rows = json.loads((out / "hair" / "frames.json").read_text())
+    assert [len(r["locks"]) > 0 for r in rows] == [True, True]
+    sheet = cv2.imread(str(out / "hair" / "sheet.png"))
+    assert sheet.shape[0] == 2 * (SIZE + 4) and sheet.shape[1] == 3 * SIZE
+
+    (out / "hair" / "frames.json").write_text(json.dumps(rows[:1]))
+    status = {"status": "running", "fingerprint": cut_fingerprint(cut)}
+    (out / "hair" / "status.json").write_text(json.dumps(status))
+    (again,) = run_batch(tmp_path / "cuts", out, workers=0, settings=TINY)["cuts"]
+    assert (again["status"], again["fitted"]) == ("ok", 1)
+    after = json.loads((out / "hair" / "frames.json").read_text())
+    assert after[0] == rows[0] and after[1]["frame"] == rows[1]["frame"]
+    assert load_keyframes(out / "hair" / "keyframes.json").frames == [0.0, 1.0]
+    (skipped,) = run_batch(tmp_path / "cuts", out, workers=0, settings=TINY)["cuts"]
+    assert (skipped["status"], skipped["fitted"]) == ("skipped", 0)
