@@ -452,7 +452,10 @@ def demo(
 
 @app.command()
 def bench(
-    section: str = typer.Argument("all", help="model, raster, fit, preview, recovery or all"),
+    section: str = typer.Argument(
+        "all",
+        help="model, raster, fit, preview, recovery, segment, hairstyle, studio, batch or all",
+    ),
     json_file: str | None = typer.Option(None, "--json", help="also write the figures here"),
 ) -> None:
     """Measure the performance figures and print them as a table (medians, after compiling)."""

@@ -23,6 +23,7 @@ BENCHES = {
     "segment": "fit.bench.segment:bench_segment",
     "hairstyle": "fit.bench.hairstyle:bench_hairstyle",
     "studio": "fit.bench.studio:bench_studio",
+    "batch": "fit.bench.batch:bench_batch",
 }
 """Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min)."""
 

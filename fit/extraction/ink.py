@@ -54,6 +54,10 @@ def _ink_strength(rgb: np.ndarray, scale: int) -> tuple[np.ndarray, np.ndarray]:
         # would join it, nor on inked line art, where it joins children's tips.
         comp, _n = ndi.label(strength > _INK_LOW)
         ink = np.isin(comp, np.unique(comp[ink]))
+        # The few fills (an eye, a mouth) are edged as by a line: a light stroke crossing
+        # a darker fill is lost in it, and the lock it bounds would open into the face.
+        fill = cv2.dilate((~paper).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        ink |= fill & paper
     k = 2 * scale + 1
     ink = cv2.morphologyEx(
         ink.astype(np.uint8), cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))

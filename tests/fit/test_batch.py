@@ -179,3 +179,18 @@ def test_the_gpu_check_runs_small_on_the_cpu():
     figures = gpu_check(small=True, fits=False)  # the fits' own path is fit_guess's
     assert figures["backend"] == "cpu" and figures["devices"]
     assert figures["raster_bundles_per_second"] > 0
+
+
+def test_the_batch_bench_makes_one_frame_lock_cuts(tmp_path):
+    """`hairfit bench batch`'s cuts: one shipped lock each, named by its seed and children."""
+    from fit.batch import cut_frames
+    from fit.bench.batch import make_cuts
+
+    make_cuts(tmp_path, 26)  # past the 24 shipped locks: they cycle
+    cuts = sorted(tmp_path.iterdir())
+    assert len(cuts) == 26
+    for cut in (cuts[0], cuts[25]):
+        (frame,) = cut_frames(cut)
+        spec = read_cut_spec(cut, 1)
+        assert len(spec.seeds) == 1 and spec.children in (1, 2, 3, 4) and spec.face is None
+    assert cut_frames(cuts[0])[0].name == cut_frames(cuts[24])[0].name

@@ -112,6 +112,14 @@ def test_a_faint_stretch_of_a_pencil_stroke_still_parts_two_regions():
     assert sc["hair_iou"] >= 0.90, sc
 
 
+def test_a_pencil_lock_over_an_eye_stays_apart_from_the_face():
+    # Seed 40029 (sketch): a lock hangs over the right eye; its light outline is lost in
+    # the eye's darker fill, and the face flooded into the lock there: 0.831 before the
+    # fills' edges were ink (`_ink_strength`).
+    _, _, _, _, sc = _run(40029, "sketch")
+    assert sc["hair_iou"] >= 0.92, sc
+
+
 def test_shade_of_a_saturated_colour_keeps_its_hue():
     from fit.extraction.hair import _shade_of
     from fit.extraction.ink import _lab
