@@ -309,6 +309,7 @@ def _fit_hairstyle(
             out=out,
             resume=resume,
             on_progress=on_progress,
+            on_lock=lambda k, j, n, _: bar.set_postfix_str(f"frame {k + 1}: bundle {j + 1}/{n}"),
         )
     finally:
         bar.close()

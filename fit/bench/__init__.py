@@ -25,7 +25,7 @@ BENCHES = {
     "studio": "fit.bench.studio:bench_studio",
     "batch": "fit.bench.batch:bench_batch",
 }
-"""Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min)."""
+"""Bench name → `module:function`; `all` runs every one (`recovery` takes ~35 min, `batch` ~30)."""
 
 
 def bench_function(name: str):
