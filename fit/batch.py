@@ -180,7 +180,7 @@ def fit_cut(
     recorded in `status.json` with it.
 
     Args:
-        cut_dir: the cut's folder (frames and `cut.json`).
+        cut_dir: the cut's folder (its frames, and `cut.json` where it names a lock or the face).
         out_dir: where its files go (`OUT/<cut>`).
         settings: `SolveSettings` for every frame (None: the shipped ones).
         on_frame: called after each frame is fitted (progress).
