@@ -163,6 +163,15 @@ class Keyframe:
             np.asarray(self.child_offsets, np.float32),
         )
 
+    def as_stored(self, frame: float | None = None) -> Keyframe:
+        """This keyframe as a file holds it (at `frame`, else its own): `u` clipped to
+        [0, 1] and the ratios summing to 1, where a solver's iterate stepped past them."""
+        return Keyframe(
+            float(self.frame if frame is None else frame), self.control_points, self.sub_axes,
+            float(np.clip(self.u, 0.0, 1.0)), self.ratios / self.ratios.sum(), self.beta,
+            self.child_offsets,
+        )  # fmt: skip
+
     @classmethod
     def from_pose(cls, frame: float, pose: Pose) -> Keyframe:
         return cls(

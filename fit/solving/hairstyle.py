@@ -251,12 +251,7 @@ def _fit_region(target, camera, settings, track: _Track | None, q: int):
             target, camera, topology, start, settings, previous=start, shape_free=False,
             b_over_a=shape[1] / shape[0], multistart=False, alternatives=alternatives,
         )  # fmt: skip
-    k = result.keyframe
-    keyframe = Keyframe(
-        0.0, k.control_points, k.sub_axes, float(np.clip(k.u, 0.0, 1.0)),
-        k.ratios / k.ratios.sum(), k.beta, k.child_offsets,
-    )  # fmt: skip
-    return topology, shape, keyframe, result
+    return topology, shape, result.keyframe.as_stored(0.0), result
 
 
 def _cap_halves(cap) -> list:

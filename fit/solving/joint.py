@@ -14,7 +14,6 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from fit.io.keyframes import Keyframe
 from fit.scoring import iou
 from fit.solving.head import bundle_mesh, paint_far_first
 
@@ -97,9 +96,7 @@ def joint_sweeps(fitted, region_of, target_of, hs, camera, settings, sweeps, fit
             start = _params_of_keyframe(kf, t.bundle([kf]))
             result = fit_frame(target, camera, t.topology, start, last, shape_free=False,
                                b_over_a=t.shape[1] / t.shape[0], multistart=False)  # fmt: skip
-            r = result.keyframe
-            kf = Keyframe(kf.frame, r.control_points, r.sub_axes, float(np.clip(r.u, 0.0, 1.0)),
-                          r.ratios / r.ratios.sum(), r.beta, r.child_offsets)  # fmt: skip
+            kf = result.keyframe.as_stored(kf.frame)
             items[j] = (t, kf)
             covers[j] = cover(t, kf, camera)
             fit_iou[t.name] = iou(covers[j], regions[j])

@@ -130,9 +130,7 @@ def joint_solve(items, region_of, target_of, hair, camera, settings, steps: int)
     out, ious = [], {}
     for (t, kf), p, d in zip(items, solved, datas, strict=True):
         _shape, pose = _decode(p, d)
-        r = Keyframe.from_pose(kf.frame, pose)
-        r = Keyframe(kf.frame, r.control_points, r.sub_axes, float(np.clip(r.u, 0.0, 1.0)),
-                     r.ratios / r.ratios.sum(), r.beta, r.child_offsets)  # fmt: skip
+        r = Keyframe.from_pose(kf.frame, pose).as_stored()
         out.append((t, r))
         ious[t.name] = iou(cover(t, r, camera), region_of[t.name].mask)
     return out, ious, (float(before), float(after))

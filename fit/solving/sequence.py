@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import equinox as eqx
-import numpy as np
 
 from fit.errors import HairfitError
 from fit.extraction.target import Target
@@ -234,16 +233,7 @@ def fit_sequence(
         )
         if first and track is None:
             shape = (result.a, result.b, result.peak, result.exponent)
-        keyframe = Keyframe(
-            float(k),
-            result.keyframe.control_points,
-            result.keyframe.sub_axes,
-            float(np.clip(result.keyframe.u, 0.0, 1.0)),
-            result.keyframe.ratios / result.keyframe.ratios.sum(),
-            result.keyframe.beta,
-            result.keyframe.child_offsets,
-        )
-        done.append(keyframe)
+        done.append(result.keyframe.as_stored(k))
         bundle = Bundle("lock", topology, shape[0], shape[1], shape[2], shape[3], list(done))
         kf_file = KeyframeFile(fps, camera, [bundle])
         if out is not None:
