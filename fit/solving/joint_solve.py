@@ -37,7 +37,9 @@ from fit.solving.stage_data import make_data
 @functools.cache
 def _bundle_fns(topology, weights, capacity: int):
     """Jitted per-topology `(image, prior)` of one bundle and its backward pass, reused by
-    every bundle of that topology (one compile each, not one per set of bundles)."""
+    every bundle of that topology (one compile each, not one per set of bundles). The
+    backward pass runs the forward again: handing the forward's pullback across `jit`
+    instead measured twice as slow an evaluation (`docs/experiments.md`)."""
 
     def forward(p, data, sigma):
         image, _, vertices = render(topology, p, data, sigma, capacity)
